@@ -1,0 +1,21 @@
+"""``rhex-robot``: the commands that run on the robot's companion computer."""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Sequence
+
+from shared import cli
+
+COMMANDS = (
+    "firmware_py.commands.preview",
+)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    return cli.run("rhex-robot", "MiniRHex onboard runtime: servo bus, power sampling, gait link, control loop.",
+                   COMMANDS, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""Subcommands of ``rhex-robot``, one module each."""

@@ -1,0 +1,1 @@
+"""Subcommands of ``rhex-hil``, one module each."""

@@ -1,0 +1,21 @@
+"""``rhex-codesign``: the laptop-side commands of the co-design."""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Sequence
+
+from shared import cli
+
+COMMANDS = (
+    "offboard.commands.design",
+)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    return cli.run("rhex-codesign", "Co-design a task-specialised MiniRHex: simulate, optimise, export, push.",
+                   COMMANDS, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""Subcommands of ``rhex-codesign``, one module each."""

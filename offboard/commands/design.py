@@ -1,0 +1,46 @@
+"""``rhex-codesign nominal`` and ``rhex-codesign validate``: the design file itself."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from shared.design_io import read_design_arg
+from shared.schema import DesignError, nominal_design
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("nominal", help="print the nominal MiniRHex design as JSON",
+                       description="Print the nominal MiniRHex design (the robot as built) as a design file.")
+    p.add_argument("--gait-only", action="store_true", help="leave out the morphology section")
+    p.set_defaults(func=run_nominal)
+
+    p = sub.add_parser("validate", help="check a design file and list every problem",
+                       description="Exit 0 if the design file is valid; otherwise print every problem and exit 2.")
+    p.add_argument("design", help="design JSON file ('-' reads standard input)")
+    p.add_argument("--full", action="store_true", help="require the morphology section (a full design)")
+    p.set_defaults(func=run_validate)
+
+
+def run_nominal(args: argparse.Namespace) -> int:
+    design = nominal_design()
+    obj = design.to_dict()
+    if args.gait_only:
+        obj.pop("morphology")
+    import json
+    print(json.dumps(obj, indent=2))
+    return 0
+
+
+def run_validate(args: argparse.Namespace) -> int:
+    try:
+        design = read_design_arg(args.design, require_morphology=args.full)
+    except DesignError as exc:
+        where = exc.source or args.design
+        print(f"{where}: {len(exc.problems)} problem(s)", file=sys.stderr)
+        for problem in exc.problems:
+            print(f"  {problem}", file=sys.stderr)
+        return 2
+    kind = "design" if design.morphology is not None else "gait-only design"
+    print(f"{args.design}: valid {kind}")
+    return 0

@@ -1,0 +1,191 @@
+"""The design file: nominal values, validation that names every problem, and the JSON Schema."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import jsonschema
+import pytest
+
+from shared import schema
+from shared.schema import (
+    PARAMETERS,
+    SCHEMA_ID,
+    DesignError,
+    design_from_dict,
+    design_from_vector,
+    nominal_design,
+    parse_design_json,
+)
+
+EXAMPLES = ["examples/nominal.json", "examples/gait_only.json"]
+
+
+def nominal_dict():
+    return nominal_design().to_dict()
+
+
+def problems_of(obj, **kw):
+    with pytest.raises(DesignError) as info:
+        design_from_dict(obj, **kw)
+    return {p.field: p for p in info.value.problems}
+
+
+def test_nominal_design_matches_the_minirhex_as_built():
+    d = nominal_design()
+    assert d.gait.period_s == 2.0
+    assert d.gait.duty_factor == 0.42
+    assert (d.gait.slow_start_deg, d.gait.slow_end_deg) == (0.0, 40.0)
+    assert d.morphology.front_wheg_length_mm == d.morphology.back_wheg_length_mm == 58.0
+    assert d.morphology.wheg_thickness_mm == 1.7
+
+
+def test_slow_phase_duration_is_duty_factor_times_period():
+    assert nominal_design().gait.slow_duration_s == pytest.approx(0.84)
+
+
+def test_middle_wheg_takes_the_mean_of_front_and_back():
+    obj = nominal_dict()
+    obj["morphology"].update(front_wheg_length_mm=40.0, back_wheg_length_mm=80.0)
+    assert design_from_dict(obj).morphology.middle_wheg_length_mm == 60.0
+    assert design_from_dict(obj).morphology.middle_wheg_length_m == pytest.approx(0.060)
+
+
+def test_round_trip_through_json_keeps_every_field():
+    d = nominal_design().with_meta(terrain="flat", predicted={"speed_mps": 0.1})
+    again = parse_design_json(d.to_json())
+    assert again == d
+
+
+def test_gait_only_file_is_valid():
+    obj = nominal_dict()
+    del obj["morphology"]
+    d = design_from_dict(obj)
+    assert d.morphology is None
+    with pytest.raises(DesignError, match="morphology"):
+        design_from_dict(obj, require_morphology=True)
+
+
+def test_every_violation_is_reported_at_once_with_field_value_and_range():
+    obj = nominal_dict()
+    obj["gait"]["period_s"] = 5.0
+    obj["gait"]["duty_factor"] = 0.05
+    obj["morphology"]["wheg_thickness_mm"] = 0.1
+    found = problems_of(obj)
+    assert set(found) == {"gait.period_s", "gait.duty_factor", "morphology.wheg_thickness_mm"}
+    text = str(found["gait.period_s"])
+    assert "5.0" in text and "0.3 .. 3" in text and "s" in text
+
+
+@pytest.mark.parametrize("start,end,ok", [(0, 4.9, False), (0, 5, True), (-20, 80, True), (-30, 70, True),
+                                          (-25, 80, False), (10, 0, False)])
+def test_slow_arc_constraint(start, end, ok):
+    obj = nominal_dict()
+    obj["gait"].update(slow_start_deg=start, slow_end_deg=end)
+    if ok:
+        design_from_dict(obj)
+    else:
+        assert "gait.slow_end_deg - gait.slow_start_deg" in problems_of(obj)
+
+
+def test_unknown_schema_version_is_refused():
+    obj = nominal_dict()
+    obj["schema"] = "rhex-design/2"
+    assert "unknown schema version" in str(problems_of(obj)["schema"])
+
+
+def test_missing_schema_is_refused():
+    obj = nominal_dict()
+    del obj["schema"]
+    assert "schema" in problems_of(obj)
+
+
+def test_missing_and_unknown_fields_are_refused():
+    obj = nominal_dict()
+    del obj["gait"]["duty_factor"]
+    obj["gait"]["stride_m"] = 1
+    obj["colour"] = "red"
+    found = problems_of(obj)
+    assert {"gait.duty_factor", "gait.stride_m", "colour"} <= set(found)
+
+
+@pytest.mark.parametrize("bad", ["2.0", True, None, [2.0], {"v": 2}])
+def test_wrong_types_are_refused(bad):
+    obj = nominal_dict()
+    obj["gait"]["period_s"] = bad
+    assert "must be a number" in str(problems_of(obj)["gait.period_s"])
+
+
+@pytest.mark.parametrize("text", ["NaN", "Infinity", "-Infinity"])
+def test_nan_and_infinity_in_json_are_refused(text):
+    raw = nominal_design().to_json().replace('"period_s": 2.0', f'"period_s": {text}')
+    with pytest.raises(DesignError, match="not a number"):
+        parse_design_json(raw)
+
+
+def test_nan_in_a_python_dict_is_refused():
+    obj = nominal_dict()
+    obj["gait"]["period_s"] = math.nan
+    assert "finite" in str(problems_of(obj)["gait.period_s"])
+
+
+@pytest.mark.parametrize("text", ["", "{", "[]", "42", '"design"', "\xff\xfe"])
+def test_garbage_files_get_a_clear_error(text):
+    with pytest.raises(DesignError):
+        parse_design_json(text.encode("latin-1"))
+
+
+def test_custom_bounds_narrow_the_search_space():
+    obj = nominal_dict()
+    found = problems_of(obj, bounds={"gait.period_s": (0.3, 1.0)})
+    assert "0.3 .. 1" in str(found["gait.period_s"])
+
+
+def test_vector_round_trip_in_parameter_order():
+    d = nominal_design()
+    v = d.vector()
+    assert v == tuple(p.nominal for p in PARAMETERS)
+    assert design_from_vector(v).vector() == v
+
+
+def test_vector_of_wrong_length_is_refused():
+    with pytest.raises(DesignError):
+        design_from_vector([1.0, 2.0])
+
+
+# The JSON Schema file must describe exactly what the Python definition accepts.
+
+def load_json_schema():
+    return json.loads(schema.SCHEMA_PATH.read_text())
+
+
+def test_json_schema_names_the_same_fields_bounds_and_version_as_python():
+    js = load_json_schema()
+    assert js["properties"]["schema"]["const"] == SCHEMA_ID
+    assert set(js["properties"]) == set(schema.TOP_LEVEL_KEYS)
+    for section in schema.SECTIONS:
+        sec = js["properties"][section]
+        params = [p for p in PARAMETERS if p.section == section]
+        assert sec["required"] == [p.name for p in params]
+        assert sec["additionalProperties"] is False
+        for p in params:
+            prop = sec["properties"][p.name]
+            assert (prop["minimum"], prop["maximum"]) == (p.lower, p.upper), p.key
+            assert prop["type"] == "number"
+        assert set(sec["properties"]) == {p.name for p in params}
+
+
+@pytest.mark.parametrize("path", EXAMPLES)
+def test_example_files_are_valid_under_both_definitions(path):
+    obj = json.loads(open(path).read())
+    jsonschema.validate(obj, load_json_schema())
+    design_from_dict(obj)
+
+
+def test_json_schema_and_python_agree_on_out_of_range_values():
+    obj = nominal_dict()
+    obj["morphology"]["front_wheg_length_mm"] = 91.0
+    with pytest.raises(jsonschema.ValidationError):
+        jsonschema.validate(obj, load_json_schema())
+    assert "morphology.front_wheg_length_mm" in problems_of(obj)
