@@ -5,11 +5,16 @@ from __future__ import annotations
 import sys
 from collections.abc import Sequence
 
+from firmware_py.errors import RobotError
 from shared import cli
 
 COMMANDS = (
     "firmware_py.commands.preview",
 )
+
+
+# Errors of the runtime's devices reach the user as one clear line, not a traceback.
+cli.USER_ERRORS.append(RobotError)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
