@@ -9,6 +9,7 @@ from shared import cli
 
 COMMANDS = (
     "offboard.commands.design",
+    "offboard.commands.link",
 )
 
 

@@ -1,0 +1,215 @@
+"""Optional link authentication: HMAC-SHA256 over each frame payload, a monotonic counter against replays.
+
+Envelope (the payload of one frame)::
+
+    plain:          00 | message
+    request:        01 | counter (8 bytes, big-endian) | message | tag (32 bytes)
+    reply:          02 | counter (8 bytes, big-endian) | message | tag (32 bytes)
+
+``tag = HMAC-SHA256(key, kind | counter | message)``. A reply carries the counter of the request it
+answers, so an old reply cannot be passed off as the answer to a new request, and its kind byte
+differs from a request's, so a request cannot be reflected back as a reply.
+
+The robot accepts a request only if its counter is above the highest it has seen; it persists the
+new highest (through a ``CounterStore``) *before* acting, so a replay after a power cut is refused
+too. The laptop's counter is the wall clock in microseconds, kept strictly increasing within a
+process: it grows across runs without the laptop storing anything. If another laptop's clock ran
+ahead, the robot's (authenticated) ``replay`` refusal names its highest counter and the client
+retries once above it.
+
+A refusal the robot cannot authenticate (the request's tag was wrong, or the robot has no key) is
+sent plain; the laptop believes a plain reply only when it is a refusal, which can do no harm.
+
+Key file: the key as hexadecimal text, at least 32 hex digits (16 bytes), whitespace ignored;
+``rhex-codesign keygen FILE`` writes a 32-byte one.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import hmac
+import os
+import secrets
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Protocol
+
+from firmware_py.link import messages
+from firmware_py.link.errors import AuthError, KeyFileError, MessageError
+
+KIND_PLAIN = 0x00
+KIND_REQUEST = 0x01
+KIND_REPLY = 0x02
+COUNTER_BYTES = 8
+TAG_BYTES = 32
+MIN_KEY_BYTES = 16
+MAX_COUNTER = 2**64 - 1
+
+
+def load_key(path: str | Path) -> bytes:
+    """The pre-shared key in a key file; raises ``KeyFileError`` naming what is wrong."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="ascii")
+    except FileNotFoundError as exc:
+        raise KeyFileError(f"key file {path} does not exist (make one with: rhex-codesign keygen {path})") from exc
+    except (OSError, UnicodeDecodeError) as exc:
+        raise KeyFileError(f"key file {path} cannot be read as hex text: {exc}") from exc
+    hex_digits = "".join(text.split())
+    try:
+        key = bytes.fromhex(hex_digits)
+    except ValueError as exc:
+        raise KeyFileError(f"key file {path} must hold the key as hexadecimal digits") from exc
+    if len(key) < MIN_KEY_BYTES:
+        raise KeyFileError(f"key file {path} holds {len(key)} bytes; at least {MIN_KEY_BYTES} are needed")
+    return key
+
+
+def write_new_key(path: str | Path, nbytes: int = 32) -> None:
+    """Write a fresh random key, readable by its owner only; refuses to overwrite."""
+    path = Path(path)
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    with os.fdopen(fd, "w", encoding="ascii") as f:
+        f.write(secrets.token_hex(nbytes) + "\n")
+
+
+def _tag(key: bytes, kind: int, counter: int, message: bytes) -> bytes:
+    return hmac.new(key, bytes([kind]) + counter.to_bytes(COUNTER_BYTES, "big") + message,
+                    hashlib.sha256).digest()
+
+
+def seal(key: bytes | None, kind: int, counter: int, message: bytes) -> bytes:
+    """An envelope: plain when ``key`` is None, else tagged with ``kind`` and ``counter``."""
+    if key is None:
+        return bytes([KIND_PLAIN]) + message
+    return bytes([kind]) + counter.to_bytes(COUNTER_BYTES, "big") + message + _tag(key, kind, counter, message)
+
+
+@dataclass(frozen=True)
+class Envelope:
+    kind: int
+    counter: int | None
+    message: bytes
+    tag: bytes | None
+
+
+def parse_envelope(payload: bytes) -> Envelope:
+    """Split an envelope without checking its tag; raises ``MessageError`` (malformed)."""
+    if not payload:
+        raise MessageError(messages.MALFORMED, "empty frame")
+    kind = payload[0]
+    if kind == KIND_PLAIN:
+        return Envelope(kind, None, payload[1:], None)
+    if kind in (KIND_REQUEST, KIND_REPLY):
+        if len(payload) < 1 + COUNTER_BYTES + TAG_BYTES:
+            raise MessageError(messages.MALFORMED, "authenticated frame too short for its counter and tag")
+        counter = int.from_bytes(payload[1:1 + COUNTER_BYTES], "big")
+        return Envelope(kind, counter, payload[1 + COUNTER_BYTES:-TAG_BYTES], payload[-TAG_BYTES:])
+    raise MessageError(messages.MALFORMED, f"unknown envelope kind 0x{kind:02x}")
+
+
+class CounterStore(Protocol):
+    def load_counter(self) -> int: ...
+    def save_counter(self, counter: int) -> None: ...
+
+
+class MemoryCounterStore:
+    """A counter store that forgets on restart (tests, or a robot without a state directory)."""
+
+    def __init__(self, counter: int = 0) -> None:
+        self.counter = counter
+
+    def load_counter(self) -> int:
+        return self.counter
+
+    def save_counter(self, counter: int) -> None:
+        self.counter = counter
+
+
+class RobotAuth:
+    """The robot's side: verify requests, refuse replays, seal replies."""
+
+    def __init__(self, key: bytes | None, store: CounterStore | None = None) -> None:
+        self.key = key
+        self.store = store or MemoryCounterStore()
+        self.highest = self.store.load_counter() if key is not None else 0
+
+    @property
+    def required(self) -> bool:
+        return self.key is not None
+
+    def open_request(self, payload: bytes) -> tuple[int | None, bytes]:
+        """(counter or None, message) of an acceptable request; raises ``AuthError`` or ``MessageError``."""
+        env = parse_envelope(payload)
+        if env.kind == KIND_REPLY:
+            raise MessageError(messages.MALFORMED, "a reply frame was sent to the robot")
+        if self.key is None:
+            if env.kind != KIND_PLAIN:
+                raise AuthError(messages.BAD_KEY, "this robot has no link key configured; send without a key "
+                                "or set [link] key_file in its config")
+            return None, env.message
+        if env.kind == KIND_PLAIN:
+            raise AuthError(messages.BAD_KEY, "this robot requires authenticated requests (use --key)")
+        assert env.counter is not None and env.tag is not None
+        if not hmac.compare_digest(env.tag, _tag(self.key, env.kind, env.counter, env.message)):
+            raise AuthError(messages.BAD_KEY, "HMAC does not verify: wrong key or altered frame")
+        if env.counter <= self.highest:
+            exc = AuthError(messages.REPLAY, f"counter {env.counter} is not above the highest seen, {self.highest}")
+            # The tag verified, so the refusal can be sealed for this counter and trusted by the laptop.
+            exc.verified_counter = env.counter
+            raise exc
+        # Write-ahead: once persisted, this counter is spent even if the robot dies mid-request.
+        self.store.save_counter(env.counter)
+        self.highest = env.counter
+        return env.counter, env.message
+
+    def seal_reply(self, counter: int | None, message: bytes) -> bytes:
+        if self.key is None or counter is None:
+            return seal(None, KIND_PLAIN, 0, message)
+        return seal(self.key, KIND_REPLY, counter, message)
+
+
+def _wall_clock_us() -> int:
+    return time.time_ns() // 1000
+
+
+class ClientAuth:
+    """The laptop's side: seal requests with a fresh counter, verify replies."""
+
+    def __init__(self, key: bytes | None, clock_us: Callable[[], int] = _wall_clock_us) -> None:
+        self.key = key
+        self._clock_us = clock_us
+        self._last = 0
+
+    def next_counter(self, at_least: int = 0) -> int:
+        counter = max(self._clock_us(), self._last + 1, at_least)
+        if counter > MAX_COUNTER:
+            raise AuthError(messages.REPLAY, "counter space exhausted")
+        self._last = counter
+        return counter
+
+    def seal_request(self, message: bytes, at_least: int = 0) -> tuple[int, bytes]:
+        if self.key is None:
+            return 0, seal(None, KIND_PLAIN, 0, message)
+        counter = self.next_counter(at_least)
+        return counter, seal(self.key, KIND_REQUEST, counter, message)
+
+    def open_reply(self, payload: bytes, counter: int) -> tuple[bytes, bool]:
+        """(message, authenticated) of a reply to the request sent with ``counter``.
+
+        Raises ``AuthError`` for a reply whose tag does not verify or that answers another counter
+        (the caller drops it and keeps waiting).
+        """
+        env = parse_envelope(payload)
+        if env.kind == KIND_PLAIN:
+            return env.message, False
+        if env.kind != KIND_REPLY or self.key is None:
+            raise AuthError(messages.BAD_KEY, "unexpected authenticated frame")
+        assert env.tag is not None and env.counter is not None
+        if env.counter != counter:
+            raise AuthError(messages.REPLAY, f"reply answers counter {env.counter}, not {counter}")
+        if not hmac.compare_digest(env.tag, _tag(self.key, env.kind, env.counter, env.message)):
+            raise AuthError(messages.BAD_KEY, "reply HMAC does not verify")
+        return env.message, True

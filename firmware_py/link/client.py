@@ -1,0 +1,129 @@
+"""The laptop's end of the link: one request at a time, an answer or a clear error for each.
+
+``LinkClient.request`` sends a request, waits for the reply that names it, and returns the ack's
+body or raises ``RefusedError`` (the robot's reason, detail and problems) or ``LinkTimeoutError``.
+Replies to other requests (stale, from an earlier session) and frames that fail their CRC or HMAC
+are ignored. When the robot reports a damaged frame, or nothing comes back, the request is sent
+again once with a fresh counter: every request is safe to repeat (a repeated push stores the same
+design; a repeated trial start restarts the trial).
+"""
+
+from __future__ import annotations
+
+import secrets
+import time
+from pathlib import Path
+from typing import Any
+
+from firmware_py.link import messages
+from firmware_py.link.auth import ClientAuth, load_key
+from firmware_py.link.errors import AuthError, FrameError, LinkTimeoutError, MessageError, RefusedError
+from firmware_py.link.framing import DELIMITER, FrameDecoder, encode_frame
+from firmware_py.link.messages import Request
+from firmware_py.link.transport import DEFAULT_BAUD, Transport, open_transport
+from shared.schema import Design
+
+DEFAULT_TIMEOUT_S = 2.0
+
+
+class LinkClient:
+    def __init__(self, transport: Transport, key: bytes | None = None, timeout_s: float = DEFAULT_TIMEOUT_S,
+                 attempts: int = 2) -> None:
+        self.transport = transport
+        self.auth = ClientAuth(key)
+        self.timeout_s = timeout_s
+        self.attempts = max(1, attempts)
+        self._decoder = FrameDecoder()
+        self._next_id = secrets.randbelow(2**31)
+        transport.discard_input()
+
+    @classmethod
+    def open(cls, url: str, key_file: str | Path | None = None, baud: int = DEFAULT_BAUD,
+             timeout_s: float = DEFAULT_TIMEOUT_S) -> LinkClient:
+        key = load_key(key_file) if key_file is not None else None
+        return cls(open_transport(url, role="laptop", baud=baud), key, timeout_s)
+
+    def close(self) -> None:
+        self.transport.close()
+
+    def __enter__(self) -> LinkClient:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # Requests.
+
+    def ping(self) -> dict[str, Any]:
+        return self.request("ping")
+
+    def status(self) -> dict[str, Any]:
+        return self.request("status")
+
+    def push(self, design: Design, force: bool = False) -> dict[str, Any]:
+        return self.request("push", {"design": design.to_dict(), "force": force})
+
+    def set_mode(self, mode: str) -> dict[str, Any]:
+        return self.request("mode", {"mode": mode})
+
+    def trial_start(self, walk: bool = True) -> dict[str, Any]:
+        return self.request("trial_start", {"walk": walk})
+
+    def trial_stop(self) -> dict[str, Any]:
+        return self.request("trial_stop")
+
+    def request(self, kind: str, body: dict[str, Any] | None = None) -> dict[str, Any]:
+        notes: list[str] = []
+        at_least = 0
+        for attempt in range(self.attempts):
+            last = attempt == self.attempts - 1
+            rid = self._next_id
+            self._next_id = (self._next_id + 1) % 2**63
+            message = messages.encode_request(Request(kind, rid, body or {}))
+            counter, payload = self.auth.seal_request(message, at_least)
+            self.transport.write(DELIMITER + encode_frame(payload))
+            outcome = self._await(rid, counter, notes)
+            if outcome is None:
+                continue
+            if outcome.ok:
+                return outcome.body
+            if outcome.reason == messages.REPLAY and not last and "highest_counter" in outcome.body:
+                highest = outcome.body["highest_counter"]
+                if isinstance(highest, int) and not isinstance(highest, bool):
+                    at_least = highest + 1
+                    notes.append("the robot had seen a higher counter; retried above it")
+                    continue
+            raise RefusedError(outcome.reason, outcome.detail, outcome.problems, outcome.body)
+        extra = f" ({'; '.join(notes)})" if notes else ""
+        raise LinkTimeoutError(f"no reply to {kind} from the robot over {self.transport.description} "
+                               f"within {self.timeout_s:g} s x {self.attempts} attempts{extra}")
+
+    def _await(self, rid: int, counter: int, notes: list[str]) -> messages.Reply | None:
+        """The reply to request ``rid``; None to send again (timeout, or the robot saw a damaged frame)."""
+        deadline = time.monotonic() + self.timeout_s
+        while True:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                return None
+            for item in self._decoder.feed(self.transport.read(min(remaining, 0.1))):
+                if isinstance(item, FrameError):
+                    notes.append(f"damaged reply dropped: {item}")
+                    continue
+                try:
+                    text, authenticated = self.auth.open_reply(item, counter)
+                    reply = messages.decode_reply(text)
+                except (AuthError, MessageError) as exc:
+                    notes.append(f"reply ignored: {exc}")
+                    continue
+                if reply.re is None and not reply.ok:
+                    if reply.reason == messages.BAD_FRAME:
+                        notes.append("the robot received a damaged frame")
+                        return None
+                    # Refused before the robot could read the request (a key problem): it is ours.
+                    return reply
+                if reply.re != rid:
+                    continue
+                if reply.ok and self.auth.key is not None and not authenticated:
+                    notes.append("an unauthenticated ack was ignored")
+                    continue
+                return reply

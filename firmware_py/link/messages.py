@@ -1,0 +1,210 @@
+"""The link's messages: versioned JSON requests and replies, and the reasons a robot refuses. Pure.
+
+Every message is one JSON object (UTF-8, NaN and Infinity refused) carrying the link protocol
+version and the gait schema it speaks::
+
+    request: {"proto": "rhex-link/1", "schema": "rhex-design/1", "id": 7, "type": "push",
+              "body": {"design": {...}, "force": false}}
+    ack:     {"proto": ..., "schema": ..., "re": 7, "type": "ack", "body": {...}}
+    refusal: {"proto": ..., "schema": ..., "re": 7, "type": "refusal",
+              "reason": "invalid_design", "detail": "...", "problems": [{"field", "value", "message"}]}
+
+``re`` is null when the robot cannot tell which request it answers (a damaged frame). Requests:
+``ping``, ``status``, ``push`` (body ``design``, ``force``), ``mode`` (body ``mode``: walk, stand or
+stop), ``trial_start`` (body ``walk``: whether to walk during the trial), ``trial_stop``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+from firmware_py.link.errors import MessageError
+from shared.schema import SCHEMA_ID, Problem
+
+PROTOCOL = "rhex-link/1"
+
+REQUEST_TYPES = ("ping", "status", "push", "mode", "trial_start", "trial_stop")
+MODES = ("walk", "stand", "stop")
+
+# Refusal reasons: a stable word for programs, a detail sentence for people.
+BAD_FRAME = "bad_frame"              # COBS or CRC-32 failed; the frame was dropped
+MALFORMED = "malformed"              # the frame decoded but is not a valid message
+UNKNOWN_VERSION = "unknown_version"  # link protocol or gait schema this robot does not speak
+UNKNOWN_TYPE = "unknown_type"
+BAD_KEY = "bad_key"                  # HMAC missing, wrong, or not expected
+REPLAY = "replay"                    # counter not above the highest seen
+INVALID_DESIGN = "invalid_design"    # a field out of range; ``problems`` lists each
+MORPHOLOGY_MISMATCH = "morphology_mismatch"
+FAULT = "fault"                      # a latched safety stop forbids this until cleared
+NO_TRIAL = "no_trial"
+INTERNAL = "internal"
+
+REASONS = (BAD_FRAME, MALFORMED, UNKNOWN_VERSION, UNKNOWN_TYPE, BAD_KEY, REPLAY, INVALID_DESIGN,
+           MORPHOLOGY_MISMATCH, FAULT, NO_TRIAL, INTERNAL)
+
+
+@dataclass(frozen=True)
+class Request:
+    type: str
+    id: int
+    body: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Reply:
+    type: str                       # "ack" or "refusal"
+    re: int | None
+    body: dict[str, Any] = field(default_factory=dict)
+    reason: str = ""
+    detail: str = ""
+    problems: list[dict[str, Any]] = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        return self.type == "ack"
+
+
+class Refusal(Exception):
+    """Raised by a request handler to refuse; becomes a refusal reply."""
+
+    def __init__(self, reason: str, detail: str, problems: list[dict[str, Any]] | None = None,
+                 body: dict[str, Any] | None = None) -> None:
+        super().__init__(f"{reason}: {detail}")
+        self.reason = reason
+        self.detail = detail
+        self.problems = problems or []
+        self.body = body or {}
+
+
+def problems_as_dicts(problems: list[Problem]) -> list[dict[str, Any]]:
+    """``shared.schema`` problems, verbatim, as JSON objects."""
+    return [{"field": p.field, "value": _jsonable(p.value), "message": p.message} for p in problems]
+
+
+def _jsonable(value: Any) -> Any:
+    if value is None or isinstance(value, (bool, int, str)):
+        return value
+    if isinstance(value, float):
+        return value if math.isfinite(value) else repr(value)
+    try:
+        return json.loads(json.dumps(value, allow_nan=False))
+    except (TypeError, ValueError):
+        return repr(value)
+
+
+def _dumps(obj: dict[str, Any]) -> bytes:
+    return json.dumps(obj, separators=(",", ":"), allow_nan=False).encode("utf-8")
+
+
+def _reject_constant(token: str) -> float:
+    raise ValueError(f"{token} is not allowed in a link message")
+
+
+def _loads(data: bytes) -> dict[str, Any]:
+    try:
+        obj = json.loads(data.decode("utf-8"), parse_constant=_reject_constant)
+    except (UnicodeDecodeError, ValueError) as exc:
+        raise MessageError(MALFORMED, f"not JSON: {exc}") from exc
+    if not isinstance(obj, dict):
+        raise MessageError(MALFORMED, f"a message must be a JSON object, got {type(obj).__name__}")
+    return obj
+
+
+def _check_versions(obj: dict[str, Any]) -> None:
+    proto = obj.get("proto")
+    if proto != PROTOCOL:
+        raise MessageError(UNKNOWN_VERSION, f"link protocol {proto!r}; this software speaks {PROTOCOL!r}")
+    schema = obj.get("schema")
+    if schema != SCHEMA_ID:
+        raise MessageError(UNKNOWN_VERSION, f"gait schema {schema!r}; this software reads {SCHEMA_ID!r}")
+
+
+def _is_int(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def encode_request(request: Request) -> bytes:
+    return _dumps({"proto": PROTOCOL, "schema": SCHEMA_ID, "id": request.id, "type": request.type,
+                   "body": request.body})
+
+
+def request_id_of(data: bytes) -> int | None:
+    """The ``id`` of a request that may otherwise be invalid (so a refusal can name it), or None."""
+    try:
+        obj = json.loads(data.decode("utf-8"), parse_constant=_reject_constant)
+    except (UnicodeDecodeError, ValueError):
+        return None
+    if isinstance(obj, dict) and _is_int(obj.get("id")) and 0 <= obj["id"] < 2**63:
+        return obj["id"]
+    return None
+
+
+def decode_request(data: bytes) -> Request:
+    """Parse and check a request; raises ``MessageError`` whose ``reason`` is the refusal reason."""
+    obj = _loads(data)
+    _check_versions(obj)
+    rid = obj.get("id")
+    if not _is_int(rid) or not 0 <= rid < 2**63:
+        raise MessageError(MALFORMED, f"request id must be a non-negative integer, got {rid!r}")
+    kind = obj.get("type")
+    if kind not in REQUEST_TYPES:
+        raise MessageError(UNKNOWN_TYPE, f"request type {kind!r}; known: {', '.join(REQUEST_TYPES)}")
+    body = obj.get("body", {})
+    if not isinstance(body, dict):
+        raise MessageError(MALFORMED, f"body must be a JSON object, got {type(body).__name__}")
+    _check_body(kind, body)
+    return Request(kind, rid, body)
+
+
+def _check_body(kind: str, body: dict[str, Any]) -> None:
+    allowed = {"push": {"design", "force"}, "mode": {"mode"}, "trial_start": {"walk"}}.get(kind, set())
+    unknown = sorted(set(body) - allowed)
+    if unknown:
+        raise MessageError(MALFORMED, f"{kind} takes {sorted(allowed) or 'no fields'}; unknown: {unknown}")
+    if kind == "push":
+        if "design" not in body:
+            raise MessageError(MALFORMED, "push needs a design")
+        if not isinstance(body.get("force", False), bool):
+            raise MessageError(MALFORMED, "push force must be true or false")
+    elif kind == "mode":
+        if body.get("mode") not in MODES:
+            raise MessageError(MALFORMED, f"mode must be one of {', '.join(MODES)}, got {body.get('mode')!r}")
+    elif kind == "trial_start" and not isinstance(body.get("walk", True), bool):
+        raise MessageError(MALFORMED, "trial_start walk must be true or false")
+
+
+def encode_ack(re: int | None, body: dict[str, Any]) -> bytes:
+    return _dumps({"proto": PROTOCOL, "schema": SCHEMA_ID, "re": re, "type": "ack", "body": body})
+
+
+def encode_refusal(re: int | None, reason: str, detail: str, problems: list[dict[str, Any]] | None = None,
+                   body: dict[str, Any] | None = None) -> bytes:
+    obj: dict[str, Any] = {"proto": PROTOCOL, "schema": SCHEMA_ID, "re": re, "type": "refusal",
+                           "reason": reason, "detail": detail, "problems": problems or []}
+    if body:
+        obj["body"] = body
+    return _dumps(obj)
+
+
+def decode_reply(data: bytes) -> Reply:
+    """Parse a reply (laptop side); raises ``MessageError``."""
+    obj = _loads(data)
+    _check_versions(obj)
+    kind = obj.get("type")
+    re = obj.get("re")
+    if re is not None and not _is_int(re):
+        raise MessageError(MALFORMED, f"reply 're' must be an integer or null, got {re!r}")
+    body = obj.get("body", {})
+    if not isinstance(body, dict):
+        raise MessageError(MALFORMED, "reply body must be an object")
+    if kind == "ack":
+        return Reply("ack", re, body)
+    if kind == "refusal":
+        problems = obj.get("problems", [])
+        if not isinstance(problems, list) or not all(isinstance(p, dict) for p in problems):
+            raise MessageError(MALFORMED, "refusal problems must be a list of objects")
+        return Reply("refusal", re, body, str(obj.get("reason", "")), str(obj.get("detail", "")), problems)
+    raise MessageError(MALFORMED, f"reply type {kind!r} is neither ack nor refusal")

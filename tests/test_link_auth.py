@@ -1,0 +1,112 @@
+"""HMAC-SHA256 link authentication: wrong keys, replays and altered frames are refused."""
+
+from __future__ import annotations
+
+import os
+
+import pytest
+
+from firmware_py.link import messages
+from firmware_py.link.auth import (
+    KIND_REPLY,
+    ClientAuth,
+    MemoryCounterStore,
+    RobotAuth,
+    load_key,
+    seal,
+    write_new_key,
+)
+from firmware_py.link.errors import AuthError, KeyFileError
+from firmware_py.state_store import StateStore
+
+KEY = bytes(range(32))
+
+
+def test_authenticated_request_opens_and_reply_verifies():
+    client, robot = ClientAuth(KEY), RobotAuth(KEY)
+    counter, payload = client.seal_request(b'{"x":1}')
+    got_counter, message = robot.open_request(payload)
+    assert (got_counter, message) == (counter, b'{"x":1}')
+    text, authenticated = client.open_reply(robot.seal_reply(counter, b"ok"), counter)
+    assert (text, authenticated) == (b"ok", True)
+
+
+def test_wrong_key_is_bad_key():
+    _, payload = ClientAuth(os.urandom(32)).seal_request(b"{}")
+    with pytest.raises(AuthError) as info:
+        RobotAuth(KEY).open_request(payload)
+    assert info.value.reason == messages.BAD_KEY
+
+
+def test_altered_message_is_bad_key():
+    _, payload = ClientAuth(KEY).seal_request(b'{"period_s":2.0}')
+    altered = payload.replace(b"2.0", b"0.3")
+    with pytest.raises(AuthError) as info:
+        RobotAuth(KEY).open_request(altered)
+    assert info.value.reason == messages.BAD_KEY
+
+
+def test_plain_request_to_a_keyed_robot_and_keyed_request_to_an_open_robot_are_bad_key():
+    with pytest.raises(AuthError, match="requires authenticated") as info:
+        RobotAuth(KEY).open_request(ClientAuth(None).seal_request(b"{}")[1])
+    assert info.value.reason == messages.BAD_KEY
+    with pytest.raises(AuthError, match="no link key") as info:
+        RobotAuth(None).open_request(ClientAuth(KEY).seal_request(b"{}")[1])
+    assert info.value.reason == messages.BAD_KEY
+
+
+def test_replayed_frame_is_refused_even_after_a_restart(tmp_path):
+    store = StateStore(tmp_path)
+    _, payload = ClientAuth(KEY).seal_request(b"{}")
+    RobotAuth(KEY, store).open_request(payload)
+    with pytest.raises(AuthError) as info:
+        RobotAuth(KEY, StateStore(tmp_path)).open_request(payload)
+    assert info.value.reason == messages.REPLAY
+    assert info.value.verified_counter is not None
+
+
+def test_counter_must_rise_and_client_counters_do():
+    client = ClientAuth(KEY, clock_us=lambda: 1000)
+    counters = [client.seal_request(b"{}")[0] for _ in range(5)]
+    assert counters == sorted(set(counters))
+    robot = RobotAuth(KEY, MemoryCounterStore(2000))
+    with pytest.raises(AuthError):
+        robot.open_request(seal(KEY, 0x01, 1999, b"{}"))
+    robot.open_request(client.seal_request(b"{}", at_least=2001)[1])
+    assert robot.highest == 2001
+
+
+def test_reply_for_another_counter_or_forged_is_rejected_by_the_client():
+    client = ClientAuth(KEY)
+    counter, _ = client.seal_request(b"{}")
+    with pytest.raises(AuthError):
+        client.open_reply(seal(KEY, KIND_REPLY, counter - 1, b"ok"), counter)
+    with pytest.raises(AuthError):
+        client.open_reply(seal(os.urandom(32), KIND_REPLY, counter, b"ok"), counter)
+    assert client.open_reply(seal(None, 0, 0, b"refused"), counter) == (b"refused", False)
+
+
+def test_request_reflected_as_reply_is_rejected():
+    client = ClientAuth(KEY)
+    counter, payload = client.seal_request(b"{}")
+    with pytest.raises(AuthError):
+        client.open_reply(payload, counter)
+
+
+def test_key_file_errors_are_clear(tmp_path):
+    with pytest.raises(KeyFileError, match="does not exist"):
+        load_key(tmp_path / "missing.key")
+    short = tmp_path / "short.key"
+    short.write_text("abcd\n")
+    with pytest.raises(KeyFileError, match="at least 16"):
+        load_key(short)
+    junk = tmp_path / "junk.key"
+    junk.write_text("not hex at all, sorry\n")
+    with pytest.raises(KeyFileError, match="hexadecimal"):
+        load_key(junk)
+    good = tmp_path / "good.key"
+    write_new_key(good)
+    assert len(load_key(good)) == 32
+    assert good.stat().st_mode & 0o077 == 0
+    with pytest.raises(FileExistsError):
+        write_new_key(good)
