@@ -87,3 +87,26 @@ def raw_to_volts(raw: int) -> float:
 
 def volts_to_raw(volts: float) -> int:
     return max(0, min(255, int(round(volts / VOLTS_PER_UNIT))))
+
+
+# Present speed (and joint-mode moving speed) counts about 0.111 rpm per unit at the output, so full
+# scale (1023) is close to the 114 rpm no-load speed; bit 10 is the direction bit as for the ratio.
+RAD_S_PER_SPEED_UNIT = 0.111 * TWO_PI / 60.0
+
+
+def present_speed_to_rad_s(raw: int) -> float:
+    """A 0..2047 present-speed reading to a signed speed (rad/s, + = toward increasing position)."""
+    if not 0 <= raw <= 2047:
+        raise ValueError(f"present speed {raw} outside 0..2047")
+    magnitude = (raw & MAGNITUDE_MASK) * RAD_S_PER_SPEED_UNIT
+    return -magnitude if raw & DIRECTION_BIT else magnitude
+
+
+def rad_s_to_present_speed(speed_rad_s: float) -> int:
+    """What the servo reports for a signed output speed: 0.111 rpm units, saturating at 1023."""
+    if speed_rad_s != speed_rad_s:
+        return 0
+    magnitude = min(MAGNITUDE_MASK, int(round(abs(speed_rad_s) / RAD_S_PER_SPEED_UNIT)))
+    if magnitude == 0:
+        return 0
+    return magnitude | (DIRECTION_BIT if speed_rad_s < 0 else 0)
