@@ -10,6 +10,7 @@ from shared import cli
 
 COMMANDS = (
     "firmware_py.commands.preview",
+    "firmware_py.commands.scan",
     "firmware_py.commands.power",
 )
 

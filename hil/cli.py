@@ -9,6 +9,7 @@ from shared import cli
 
 COMMANDS = (
     "hil.commands.suite",
+    "hil.commands.bus",
     "hil.commands.power",
 )
 
