@@ -12,6 +12,7 @@ COMMANDS = (
     "firmware_py.commands.preview",
     "firmware_py.commands.scan",
     "firmware_py.commands.power",
+    "firmware_py.commands.run",
 )
 
 

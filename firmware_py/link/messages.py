@@ -39,11 +39,12 @@ REPLAY = "replay"                    # counter not above the highest seen
 INVALID_DESIGN = "invalid_design"    # a field out of range; ``problems`` lists each
 MORPHOLOGY_MISMATCH = "morphology_mismatch"
 FAULT = "fault"                      # a latched safety stop forbids this until cleared
-NO_TRIAL = "no_trial"
+NO_TRIAL = "no_trial"                # trial_stop without a running trial
+NO_POWER_SENSOR = "no_power_sensor"  # a trial needs the runtime started with --power
 INTERNAL = "internal"
 
 REASONS = (BAD_FRAME, MALFORMED, UNKNOWN_VERSION, UNKNOWN_TYPE, BAD_KEY, REPLAY, INVALID_DESIGN,
-           MORPHOLOGY_MISMATCH, FAULT, NO_TRIAL, INTERNAL)
+           MORPHOLOGY_MISMATCH, FAULT, NO_TRIAL, NO_POWER_SENSOR, INTERNAL)
 
 
 @dataclass(frozen=True)

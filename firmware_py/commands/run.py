@@ -1,0 +1,147 @@
+"""``rhex-robot run``: the robot runtime: walk on the servo bus, answer the link, measure power.
+
+Start-up: load the config, resume the last accepted design from the state directory (nominal if
+none, nominal with a warning if damaged), open the servo bus, the power sensor (``--power``) and
+the link (``--link pty`` creates a pseudo-terminal and prints ``LINK <path>`` on a line of its
+own), put the servos in wheel mode and enter the start mode. SIGINT or SIGTERM: zero speeds,
+torque off, exit 0 (1 if the servos could not be reached to make them safe).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import sys
+from pathlib import Path
+
+from shared.cli import CliError, positive_float
+
+
+def default_state_dir() -> Path:
+    # systemd's StateDirectory= sets STATE_DIRECTORY; otherwise the XDG place for a user service.
+    env = os.environ.get("STATE_DIRECTORY")
+    if env:
+        return Path(env.split(":")[0])
+    base = os.environ.get("XDG_STATE_HOME") or os.path.join(os.path.expanduser("~"), ".local", "state")
+    return Path(base) / "rhex-robot"
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("run", help="run the robot: control loop, link, power sampling",
+                       description="Run the robot runtime until SIGINT/SIGTERM: a fixed-rate control loop walking the "
+                                   "stored gait on the servo bus, the laptop link (push, status, trials) and the power "
+                                   "sampler.")
+    p.add_argument("--bus", required=True, metavar="URL", help="servo bus: /dev/ttyUSB0, a pty path, or a pyserial URL")
+    p.add_argument("--link", required=True, metavar="URL",
+                   help="laptop link: a serial port (/dev/ttyS0, a radio), 'pty' (create one, print 'LINK <path>'), "
+                        "socket://HOST:PORT, or can://INTERFACE/CHANNEL")
+    p.add_argument("--power", default=None, metavar="SPEC",
+                   help="power sensor, e.g. ina226:/dev/i2c-1@0x40 or ina226:unix:PATH@0x40 (default: none)")
+    p.add_argument("--shunt-ohm", type=positive_float, default=None, help="power sensor shunt (default: config, "
+                   "else the power package's default)")
+    p.add_argument("--max-amps", type=positive_float, default=None, help="power sensor current range")
+    p.add_argument("--config", default=None, metavar="FILE", help="robot config TOML (default: built-in defaults)")
+    p.add_argument("--state-dir", default=None, metavar="DIR",
+                   help=f"where accepted gaits and the link counter are kept (default {default_state_dir()})")
+    p.add_argument("--rate", type=positive_float, default=None, metavar="HZ", help="control rate (default: config, 200)")
+    p.add_argument("--start-mode", choices=("walk", "stand", "stop"), default=None,
+                   help="mode at start (default: config's robot.start_mode, 'stand')")
+    p.add_argument("--key", default=None, metavar="FILE", help="link key file (overrides the config's link.key_file)")
+    p.add_argument("--link-baud", type=int, default=None, help="link serial baud rate (default: config, 115200)")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from firmware_py.config import load_config
+    from firmware_py.link.auth import RobotAuth, load_key
+    from firmware_py.link.errors import KeyFileError, TransportError
+    from firmware_py.link.server import LinkServer
+    from firmware_py.link.transport import open_transport
+    from firmware_py.runtime.robot import Runtime
+    from firmware_py.state_store import StateStore
+    from firmware_py.xl320.driver import ServoBus
+
+    def log(line: str) -> None:
+        print(f"rhex-robot: {line}", file=sys.stderr, flush=True)
+
+    config = load_config(args.config)
+    if args.rate is not None:
+        if args.rate > 1000:
+            raise CliError("--rate: at most 1000 Hz")
+        config = config.with_rate(args.rate)
+    key_file = Path(args.key) if args.key else config.key_file
+    try:
+        key = load_key(key_file) if key_file is not None else None
+    except KeyFileError as exc:
+        raise CliError(str(exc)) from exc
+
+    shutdown_requested = []
+    runtime_box: list[Runtime] = []
+
+    def on_signal(signum: int, frame: object) -> None:
+        shutdown_requested.append(signum)
+        if runtime_box:
+            runtime_box[0].request_shutdown()
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+
+    store = StateStore(args.state_dir or default_state_dir())
+    design, warning = store.load_design()
+    warnings = [warning] if warning else []
+    auth = RobotAuth(key, store)
+    if key is not None and store.counter_warning:
+        warnings.append(store.counter_warning)
+    for w in warnings:
+        log(f"WARNING: {w}")
+
+    bus = ServoBus.open(args.bus, baud=config.bus_baud)
+    sampler = None
+    sensor = None
+    transport = None
+    server = None
+    try:
+        if args.power:
+            from firmware_py.power import DEFAULT_MAX_AMPS, DEFAULT_SHUNT_OHM, PowerSampler, open_power_sensor
+
+            shunt = args.shunt_ohm or config.shunt_ohm or DEFAULT_SHUNT_OHM
+            max_amps = args.max_amps or config.max_amps or DEFAULT_MAX_AMPS
+            sensor = open_power_sensor(args.power, shunt_ohm=shunt, max_amps=max_amps)
+            sampler = PowerSampler(sensor, rate_hz=config.power_rate_hz).start()
+        runtime = Runtime(config, bus, design, store=store, sampler=sampler, warnings=warnings, log=log)
+        runtime_box.append(runtime)
+        try:
+            transport = open_transport(args.link, role="robot", baud=args.link_baud or config.link_baud,
+                                       announce=lambda line: print(line, flush=True))
+        except TransportError as exc:
+            raise CliError(str(exc)) from exc
+        server = LinkServer(runtime, auth, transport, log=log)
+        runtime.link_stats = server.stats
+        server.start()
+        source = "stored" if store.design_path.exists() and not warning else "nominal"
+        g = design.gait
+        log(f"running {source} gait (period {g.period_s:g} s, duty {g.duty_factor:g}, slow arc "
+            f"{g.slow_start_deg:g}..{g.slow_end_deg:g} deg) at {config.rate_hz:g} Hz; link {transport.description}"
+            f"{' (authenticated)' if key else ''}; state in {store.directory}")
+        if shutdown_requested:
+            runtime.request_shutdown()
+        safe = runtime.run(args.start_mode)
+    finally:
+        if server is not None:
+            server.stop()
+        if transport is not None:
+            transport.close()
+        if sampler is not None:
+            try:
+                sampler.stop()
+            except Exception as exc:  # noqa: BLE001 - shutting down: report and go on
+                log(f"power sampler did not stop cleanly: {exc}")
+        if sensor is not None:
+            sensor.close()
+        bus.close()
+    if not safe:
+        log("ERROR: could not confirm zero speeds and torque off on every servo")
+        return 1
+    log("stopped: speeds zero, torque off")
+    return 0

@@ -1,0 +1,272 @@
+"""The robot's configuration file (TOML): servo IDs and zero offsets per leg, gains, the installed
+whegs, battery limits, loop and safety settings, and the link key file.
+
+Every section and key is optional (the defaults are the MiniRHex as built); an unknown section or
+key is an error, so a typo cannot silently leave a default in force. ``examples/robot.toml`` shows
+every key with its default and unit. Angles are written in degrees in the file and held in radians
+here; relative paths (the key file) are relative to the config file's folder.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+from firmware_py.errors import ConfigError
+from firmware_py.xl320.units import DEFAULT_ZERO_OFFSET_RAD
+from shared.leg_control import Gains
+from shared.legs import LEGS
+from shared.schema import MORPHOLOGY_PARAMETERS, Morphology, nominal_morphology
+
+MODES = ("walk", "stand", "stop")
+
+
+@dataclass(frozen=True)
+class LegConfig:
+    number: int            # 1..6, leg order of shared.legs
+    name: str
+    servo_id: int
+    zero_offset_rad: float  # servo-frame angle at which the leg points straight down
+    mirror_sign: int
+
+
+@dataclass(frozen=True)
+class RobotConfig:
+    name: str = "minirhex"
+    start_mode: str = "stand"
+    legs: tuple[LegConfig, ...] = field(default_factory=lambda: tuple(
+        LegConfig(leg.number, leg.name, leg.number, DEFAULT_ZERO_OFFSET_RAD, leg.mirror_sign) for leg in LEGS))
+    gains: Gains = field(default_factory=Gains)
+    # [loop]
+    rate_hz: float = 200.0
+    stall_periods: int = 20          # watchdog: zero speeds if the loop has not ticked for this many periods
+    health_every_ticks: int = 10     # one servo's voltage/temperature/error read every this many ticks
+    max_bus_failures: int = 5        # consecutive failed exchanges before a bus fault stops the legs
+    # [gait]
+    start_ramp_s: float = 2.0        # start-up: from wherever the legs are onto the clock
+    switch_blend_s: float = 0.5      # gait switch: blend out the arc-centre change over this time
+    stand_pose_rad: float = 0.0      # stand holds every leg here (0 = straight down)
+    # [whegs]
+    whegs: Morphology = field(default_factory=nominal_morphology)
+    wheg_tolerance_mm: float = 0.5
+    # [battery]
+    battery_min_v: float = 6.6
+    battery_debounce_s: float = 0.5
+    # [link]
+    key_file: Path | None = None
+    link_watchdog_s: float = 0.0     # 0 = off; else stop walking after this long without a valid request
+    link_baud: int = 115200
+    # [bus]
+    bus_baud: int = 1_000_000
+    return_delay_s: float = 0.0      # written to each servo at start (factory: 500 us, 3 ms per 6-servo sync read)
+    # [power]
+    shunt_ohm: float | None = None   # None: the power package's default
+    max_amps: float | None = None
+    power_rate_hz: float = 500.0
+    source: Path | None = None
+
+    @property
+    def servo_ids(self) -> tuple[int, ...]:
+        return tuple(leg.servo_id for leg in self.legs)
+
+    @property
+    def zero_offsets_rad(self) -> tuple[float, ...]:
+        return tuple(leg.zero_offset_rad for leg in self.legs)
+
+    def with_rate(self, rate_hz: float) -> RobotConfig:
+        return replace(self, rate_hz=rate_hz, gains=replace(self.gains, control_rate_hz=rate_hz))
+
+
+_LEG_NAMES = tuple(leg.name for leg in LEGS)
+_GAIN_KEYS = {
+    "kp_walk_per_s": ("kp_walk_per_s", 1.0),
+    "kp_stand_per_s": ("kp_stand_per_s", 1.0),
+    "full_speed_rad_s": ("full_speed_rad_s", 1.0),
+    "recovery_speed_rad_s": ("recovery_speed_rad_s", 1.0),
+    "dead_zone_margin_deg": ("dead_zone_margin_rad", math.pi / 180.0),
+    "dead_zone_half_width_deg": ("dead_zone_half_width_rad", math.pi / 180.0),
+}
+SECTIONS = ("robot", "legs", "loop", "gains", "gait", "whegs", "battery", "link", "bus", "power")
+
+
+class _Section:
+    """Typed reads from one TOML table, collecting what is wrong with it."""
+
+    def __init__(self, name: str, table: Any, problems: list[str]) -> None:
+        self.name = name
+        self.problems = problems
+        if not isinstance(table, dict):
+            problems.append(f"[{name}] must be a table")
+            table = {}
+        self.table = table
+        self.used: set[str] = set()
+
+    def _get(self, key: str) -> Any:
+        self.used.add(key)
+        return self.table.get(key)
+
+    def number(self, key: str, default: float, lo: float, hi: float, unit: str = "") -> float:
+        value = self._get(key)
+        if value is None:
+            return default
+        if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
+            self.problems.append(f"{self.name}.{key}: must be a number{' in ' + unit if unit else ''} (got {value!r})")
+            return default
+        if not lo <= value <= hi:
+            self.problems.append(f"{self.name}.{key}: out of range: allowed {lo:g} .. {hi:g}{' ' + unit if unit else ''} "
+                                 f"(got {value!r})")
+            return default
+        return float(value)
+
+    def optional_number(self, key: str, lo: float, hi: float, unit: str = "") -> float | None:
+        if self.table.get(key) is None:
+            self.used.add(key)
+            return None
+        return self.number(key, lo, lo, hi, unit)
+
+    def integer(self, key: str, default: int, lo: int, hi: int) -> int:
+        value = self._get(key)
+        if value is None:
+            return default
+        if not isinstance(value, int) or isinstance(value, bool):
+            self.problems.append(f"{self.name}.{key}: must be a whole number (got {value!r})")
+            return default
+        if not lo <= value <= hi:
+            self.problems.append(f"{self.name}.{key}: out of range: allowed {lo} .. {hi} (got {value!r})")
+            return default
+        return value
+
+    def text(self, key: str, default: str | None, choices: tuple[str, ...] | None = None) -> str | None:
+        value = self._get(key)
+        if value is None:
+            return default
+        if not isinstance(value, str) or not value:
+            self.problems.append(f"{self.name}.{key}: must be a non-empty string (got {value!r})")
+            return default
+        if choices and value not in choices:
+            self.problems.append(f"{self.name}.{key}: must be one of {', '.join(choices)} (got {value!r})")
+            return default
+        return value
+
+    def finish(self) -> None:
+        for key in sorted(set(self.table) - self.used):
+            self.problems.append(f"{self.name}.{key}: unknown key")
+
+
+def parse_config(text: str, source: str | Path | None = None) -> RobotConfig:
+    """Build a ``RobotConfig`` from TOML text; raises ``ConfigError`` listing every problem."""
+    where = str(source) if source is not None else "<config>"
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{where}: not valid TOML: {exc}") from exc
+    problems: list[str] = []
+    for name in sorted(set(doc) - set(SECTIONS)):
+        problems.append(f"[{name}]: unknown section; known: {', '.join(SECTIONS)}")
+    base = RobotConfig()
+    base_dir = Path(source).resolve().parent if source is not None else Path.cwd()
+
+    robot = _Section("robot", doc.get("robot", {}), problems)
+    name = robot.text("name", base.name)
+    start_mode = robot.text("start_mode", base.start_mode, MODES)
+    robot.finish()
+
+    legs_table = _Section("legs", doc.get("legs", {}), problems)
+    legs = []
+    for leg in LEGS:
+        entry = legs_table._get(leg.name)
+        sec = _Section(f"legs.{leg.name}", entry if entry is not None else {}, problems)
+        servo_id = sec.integer("servo_id", leg.number, 0, 252)
+        zero_deg = sec.number("zero_offset_deg", math.degrees(DEFAULT_ZERO_OFFSET_RAD), 0.0, 360.0, "deg")
+        sec.finish()
+        legs.append(LegConfig(leg.number, leg.name, servo_id, math.radians(zero_deg) % (2 * math.pi),
+                              leg.mirror_sign))
+    for key in sorted(set(legs_table.table) - set(_LEG_NAMES)):
+        problems.append(f"legs.{key}: unknown leg; legs are {', '.join(_LEG_NAMES)}")
+    ids = [leg.servo_id for leg in legs]
+    if len(set(ids)) != len(ids):
+        problems.append(f"legs: servo IDs must differ, got {ids}")
+
+    loop = _Section("loop", doc.get("loop", {}), problems)
+    rate_hz = loop.number("rate_hz", base.rate_hz, 1.0, 1000.0, "Hz")
+    stall_periods = loop.integer("stall_periods", base.stall_periods, 2, 10_000)
+    health_every = loop.integer("health_every_ticks", base.health_every_ticks, 1, 10_000)
+    max_bus_failures = loop.integer("max_bus_failures", base.max_bus_failures, 1, 1000)
+    loop.finish()
+
+    gains_sec = _Section("gains", doc.get("gains", {}), problems)
+    gain_values: dict[str, float] = {}
+    for key, (attr, scale) in _GAIN_KEYS.items():
+        default = getattr(base.gains, attr) / scale
+        value = gains_sec.number(key, default, 0.0, 1e4)
+        gain_values[attr] = value * scale
+    gains_sec.finish()
+    if gain_values["full_speed_rad_s"] <= 0:
+        problems.append("gains.full_speed_rad_s: must be positive")
+    gains = Gains(**gain_values, control_rate_hz=rate_hz)
+
+    gait = _Section("gait", doc.get("gait", {}), problems)
+    start_ramp_s = gait.number("start_ramp_s", base.start_ramp_s, 0.0, 60.0, "s")
+    switch_blend_s = gait.number("switch_blend_s", base.switch_blend_s, 0.0, 60.0, "s")
+    stand_pose_deg = gait.number("stand_pose_deg", math.degrees(base.stand_pose_rad), -180.0, 180.0, "deg")
+    gait.finish()
+
+    whegs_sec = _Section("whegs", doc.get("whegs", {}), problems)
+    wheg_values = {}
+    for p in MORPHOLOGY_PARAMETERS:
+        wheg_values[p.name] = whegs_sec.number(p.name, p.nominal, p.lower, p.upper, p.unit)
+    tolerance = whegs_sec.number("tolerance_mm", base.wheg_tolerance_mm, 0.0, 50.0, "mm")
+    whegs_sec.finish()
+
+    battery = _Section("battery", doc.get("battery", {}), problems)
+    battery_min_v = battery.number("min_voltage_v", base.battery_min_v, 0.0, 30.0, "V")
+    debounce = battery.number("debounce_s", base.battery_debounce_s, 0.0, 60.0, "s")
+    battery.finish()
+
+    link = _Section("link", doc.get("link", {}), problems)
+    key_text = link.text("key_file", None)
+    key_file = (base_dir / key_text) if key_text else None
+    link_watchdog_s = link.number("watchdog_s", base.link_watchdog_s, 0.0, 3600.0, "s")
+    link_baud = link.integer("baud", base.link_baud, 300, 20_000_000)
+    link.finish()
+
+    bus = _Section("bus", doc.get("bus", {}), problems)
+    bus_baud = bus.integer("baud", base.bus_baud, 9600, 4_500_000)
+    return_delay_us = bus.integer("return_delay_us", int(base.return_delay_s * 1e6), 0, 508)
+    bus.finish()
+
+    power = _Section("power", doc.get("power", {}), problems)
+    shunt = power.optional_number("shunt_ohm", 1e-5, 100.0, "ohm")
+    max_amps = power.optional_number("max_amps", 1e-3, 1000.0, "A")
+    power_rate = power.number("rate_hz", base.power_rate_hz, 1.0, 10_000.0, "Hz")
+    power.finish()
+
+    if problems:
+        raise ConfigError(f"{where}: " + "; ".join(problems))
+    return RobotConfig(
+        name=name or base.name, start_mode=start_mode or base.start_mode, legs=tuple(legs), gains=gains,
+        rate_hz=rate_hz, stall_periods=stall_periods, health_every_ticks=health_every,
+        max_bus_failures=max_bus_failures, start_ramp_s=start_ramp_s, switch_blend_s=switch_blend_s,
+        stand_pose_rad=math.radians(stand_pose_deg), whegs=Morphology(**wheg_values),
+        wheg_tolerance_mm=tolerance, battery_min_v=battery_min_v, battery_debounce_s=debounce,
+        key_file=key_file, link_watchdog_s=link_watchdog_s, link_baud=link_baud, bus_baud=bus_baud,
+        return_delay_s=return_delay_us * 1e-6,
+        shunt_ohm=shunt, max_amps=max_amps,
+        power_rate_hz=power_rate, source=Path(source) if source is not None else None)
+
+
+def load_config(path: str | Path | None) -> RobotConfig:
+    """The config in ``path``, or the defaults when ``path`` is None."""
+    if path is None:
+        return RobotConfig()
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError as exc:
+        raise ConfigError(f"config file {path} does not exist") from exc
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"config file {path} cannot be read: {exc}") from exc
+    return parse_config(text, path)

@@ -1,0 +1,152 @@
+"""The robot's persistent state: the last accepted design and the link's replay counter, stored atomically.
+
+Every write goes to a temporary file in the same directory, is flushed and fsynced, renamed over the
+old file (atomic on POSIX), and the directory is fsynced so the rename itself survives a power
+cut. A reader therefore sees either the old file or the new one, never a mixture.
+
+``design.json`` holds ``{"store": "rhex-state/1", "sha256": ..., "accepted_at_unix": ...,
+"design": {...}}``; the digest covers the design's canonical JSON, so a file damaged in a way that
+still parses is caught too. A missing store means nominal; a damaged one also means nominal, with a
+warning, and the damaged file is kept beside it (``design.json.damaged``) rather than overwritten.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+from firmware_py.errors import RobotError
+from shared.schema import Design, DesignError, design_from_dict, nominal_design
+
+STORE_ID = "rhex-state/1"
+DESIGN_FILE = "design.json"
+COUNTER_FILE = "link_counter.json"
+
+
+class StateStoreError(RobotError, OSError):
+    """The state directory cannot be created or written."""
+
+
+def atomic_write(path: Path, data: bytes) -> None:
+    """Replace ``path`` with ``data`` so that a crash leaves the old or the new content, nothing else."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+        try:
+            view = memoryview(data)
+            while view:
+                view = view[os.write(fd, view):]
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+        os.replace(tmp, path)
+        dir_fd = os.open(path.parent, os.O_RDONLY)
+        try:
+            os.fsync(dir_fd)
+        finally:
+            os.close(dir_fd)
+    except OSError as exc:
+        try:
+            tmp.unlink()
+        except OSError:
+            pass
+        raise StateStoreError(f"cannot write {path}: {exc.strerror or exc}") from exc
+
+
+def _digest(design_obj: dict[str, Any]) -> str:
+    canonical = json.dumps(design_obj, sort_keys=True, separators=(",", ":"), allow_nan=False)
+    return hashlib.sha256(canonical.encode("utf-8")).hexdigest()
+
+
+class StateStore:
+    """The state directory (created if missing)."""
+
+    def __init__(self, directory: str | Path) -> None:
+        self.directory = Path(directory)
+        try:
+            self.directory.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise StateStoreError(f"cannot create state directory {self.directory}: {exc.strerror or exc}") from exc
+        self.counter_warning: str | None = None
+
+    @property
+    def design_path(self) -> Path:
+        return self.directory / DESIGN_FILE
+
+    @property
+    def counter_path(self) -> Path:
+        return self.directory / COUNTER_FILE
+
+    # The design.
+
+    def save_design(self, design: Design) -> None:
+        obj = design.to_dict()
+        record = {"store": STORE_ID, "sha256": _digest(obj), "accepted_at_unix": time.time(), "design": obj}
+        atomic_write(self.design_path, (json.dumps(record, indent=2, allow_nan=False) + "\n").encode("utf-8"))
+
+    def load_design(self) -> tuple[Design, str | None]:
+        """(design to run, warning or None): the stored design, or nominal if none or damaged."""
+        path = self.design_path
+        try:
+            raw = path.read_bytes()
+        except FileNotFoundError:
+            return nominal_design(), None
+        except OSError as exc:
+            return nominal_design(), f"stored design {path} unreadable ({exc.strerror or exc}); running nominal"
+        try:
+            design = self._parse(raw)
+        except ValueError as exc:
+            kept = path.with_name(path.name + ".damaged")
+            try:
+                os.replace(path, kept)
+                where = f"kept as {kept}"
+            except OSError:
+                where = "left in place"
+            return nominal_design(), f"stored design {path} is damaged ({exc}); {where}; running nominal"
+        return design, None
+
+    @staticmethod
+    def _parse(raw: bytes) -> Design:
+        try:
+            record = json.loads(raw.decode("utf-8"))
+        except (UnicodeDecodeError, ValueError) as exc:
+            raise ValueError(f"not JSON: {exc}") from exc
+        if not isinstance(record, dict) or record.get("store") != STORE_ID:
+            raise ValueError(f"not a {STORE_ID} record")
+        obj = record.get("design")
+        if not isinstance(obj, dict):
+            raise ValueError("no design in the record")
+        try:
+            digest = _digest(obj)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"design not canonicalisable: {exc}") from exc
+        if digest != record.get("sha256"):
+            raise ValueError("checksum mismatch")
+        try:
+            return design_from_dict(obj)
+        except DesignError as exc:
+            raise ValueError(str(exc)) from exc
+
+    # The link's replay counter (``firmware_py.link.auth.CounterStore``).
+
+    def load_counter(self) -> int:
+        try:
+            record = json.loads(self.counter_path.read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            return 0
+        except (OSError, UnicodeDecodeError, ValueError) as exc:
+            self.counter_warning = (f"link counter {self.counter_path} damaged ({exc}); starting from 0, so "
+                                    "frames recorded before now could be replayed until a new one is accepted")
+            return 0
+        value = record.get("highest") if isinstance(record, dict) else None
+        if not isinstance(value, int) or isinstance(value, bool) or value < 0:
+            self.counter_warning = f"link counter {self.counter_path} damaged (no valid 'highest'); starting from 0"
+            return 0
+        return value
+
+    def save_counter(self, counter: int) -> None:
+        atomic_write(self.counter_path, (json.dumps({"highest": counter}) + "\n").encode("utf-8"))

@@ -1,0 +1,359 @@
+"""The control loop against the simulated XL-320 bus in-process (``rhexsim://``), on simulated time.
+
+The bus, the runtime and the test share one fake clock: each tick advances it by one period and
+the simulated servos' physics follow it, so seconds of walking take a fraction of that. The
+``rhexsim://`` port stamps packets with ``time.monotonic``; the fixture points that module's
+``time`` at the fake clock; a reply timeout passes in both (the driver's port waits in real time).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import replace
+
+import pytest
+
+from firmware_py.config import RobotConfig
+from firmware_py.link import messages
+from firmware_py.link.messages import Refusal, Request
+from firmware_py.runtime.robot import Runtime
+from firmware_py.state_store import StateStore
+from firmware_py.xl320.driver import ServoBus
+from firmware_py.xl320.units import servo_to_leg_angle
+from hil.bus_faults import parse_fault
+from hil.bus_sim import SimulatedBus
+from hil.serial_handlers.protocol_rhexsim import unregister_bus, url_for
+from shared.buehler import clock_for
+from shared.leg_control import wrap_angle
+from shared.legs import PHASE_OFFSETS
+from shared.schema import Design, Gait, nominal_design
+
+FAST = Gait(1.0, 0.5, -10.0, 50.0)
+
+
+class SimTime:
+    def __init__(self):
+        self.now = 1000.0
+
+    def __call__(self):
+        return self.now
+
+    def sleep(self, seconds):
+        self.now += seconds
+
+
+class _FakeTimeModule:
+    """What ``hil.serial_handlers.protocol_rhexsim`` uses of ``time``, on the rig's clock."""
+
+    def __init__(self, clock):
+        self.clock = clock
+        self.monotonic = clock
+
+    def sleep(self, seconds):
+        # The port waits for a reply that does not come (a silent or rebooting servo): that time
+        # passes for the servos too, and in real time for the port's own deadline.
+        seconds = min(max(seconds, 0.0), 0.05)
+        self.clock.now += seconds
+        time.sleep(seconds)
+
+
+class Rig:
+    def __init__(self, clock, config=None, faults=(), store=None, design=None, initial_deg=150.0):
+        from hil.bus_sim import default_world
+
+        self.time = clock
+        world = default_world(range(1, 7), initial_angles_rad=dict.fromkeys(range(1, 7), math.radians(initial_deg)))
+        self.sim = SimulatedBus(world=world, clock=self.time, faults=faults)
+        self.url = url_for(self.sim)
+        self.bus = ServoBus.open(self.url)
+        self.config = config or RobotConfig()
+        self.logs: list[str] = []
+        self.rt = Runtime(self.config, self.bus, design or nominal_design(), store=store, clock=self.time,
+                          sleep=self.time.sleep, log=self.logs.append)
+        self.period = 1.0 / self.config.rate_hz
+
+    def tick(self, n=1, each=None):
+        for _ in range(n):
+            self.time.now += self.period
+            self.rt.step(self.time.now)
+            if each is not None:
+                each()
+
+    def seconds(self, s, each=None):
+        self.tick(int(round(s / self.period)), each)
+
+    def leg_angles(self):
+        snap = self.sim.snapshot()["servos"]
+        return [servo_to_leg_angle(snap[str(leg.servo_id)]["angle_rad"], m.mirror_sign, m.zero_offset_rad)
+                for leg, m in zip(self.config.legs, self.rt.mounts)]
+
+    def servo_state(self):
+        return {k: (v["goal_speed_raw"], v["torque_enable"]) for k, v in self.sim.snapshot()["servos"].items()}
+
+    def close(self):
+        self.bus.close()
+        unregister_bus(self.url.split("://", 1)[1])
+
+
+@pytest.fixture
+def rig(monkeypatch):
+    from hil.serial_handlers import protocol_rhexsim
+
+    made = []
+    clock = SimTime()
+    monkeypatch.setattr(protocol_rhexsim, "time", _FakeTimeModule(clock))
+
+    def make(**kw):
+        r = Rig(clock=clock, **kw)
+        made.append(r)
+        return r
+
+    yield make
+    for r in made:
+        r.close()
+
+
+def _walk(r):
+    r.rt.setup("walk")
+    assert r.rt.mode == "walk", r.logs
+
+
+def test_walking_legs_follow_the_clock_within_tolerance(rig):
+    r = rig()
+    _walk(r)
+    r.seconds(r.config.start_ramp_s)
+    errors = []
+
+    def record():
+        targets = r.rt.trajectory.targets(r.time.now)
+        errors.extend(abs(wrap_angle(a - t)) for a, (t, _) in zip(r.leg_angles(), targets))
+
+    r.seconds(4.0, record)
+    errors.sort()
+    # Closed loop outside the blind arc; crossing it is open loop, so the worst case is larger.
+    assert math.degrees(errors[len(errors) // 2]) < 5.0
+    assert math.degrees(errors[-1]) < 25.0
+    stats = r.rt.loop_stats()
+    assert stats["bus_errors"] == 0 and r.rt.fault is None
+
+
+def test_tripods_stay_half_a_period_apart_and_turn_once_per_period(rig):
+    r = rig()
+    _walk(r)
+    r.seconds(r.config.start_ramp_s)
+    start = r.sim.snapshot()["servos"]
+    r.seconds(4.0)
+    end = r.sim.snapshot()["servos"]
+    for leg in r.config.legs:
+        turned = (end[str(leg.servo_id)]["unwrapped_rad"] - start[str(leg.servo_id)]["unwrapped_rad"]) * leg.mirror_sign
+        assert turned == pytest.approx(2 * 2 * math.pi, abs=0.3)
+    clock = clock_for(nominal_design().gait)
+    phase = r.rt.trajectory.phase(r.time.now)
+    for angle, off in zip(r.leg_angles(), PHASE_OFFSETS):
+        assert abs(wrap_angle(angle - clock.angle(phase + off))) < math.radians(25)
+
+
+def test_start_up_from_scattered_legs_has_no_jump_and_settles(rig):
+    r = rig(initial_deg=40.0)
+    _walk(r)
+    previous = r.leg_angles()
+    worst = 0.0
+
+    def step():
+        nonlocal previous, worst
+        now = r.leg_angles()
+        worst = max(worst, max(abs(wrap_angle(a - b)) for a, b in zip(now, previous)))
+        previous = now
+
+    r.seconds(r.config.start_ramp_s + 1.0, step)
+    assert worst < 12.5 * r.period * 1.2  # never faster than the servo's no-load speed
+    targets = r.rt.trajectory.targets(r.time.now)
+    assert max(abs(wrap_angle(a - t)) for a, (t, _) in zip(r.leg_angles(), targets)) < math.radians(25)
+
+
+def test_push_switches_at_the_cycle_boundary_and_the_loop_never_misses_a_tick(rig, tmp_path):
+    store = StateStore(tmp_path)
+    r = rig(store=store)
+    _walk(r)
+    r.seconds(2.3)
+    import threading
+
+    result = {}
+
+    def push():
+        result["ack"] = r.rt.handle(Request("push", 1, {"design": Design(FAST).to_dict(), "force": False}))
+
+    t = threading.Thread(target=push)
+    t.start()
+    while r.rt._commands.empty() and t.is_alive():
+        time.sleep(0.001)  # validation and the atomic store happen on the link thread
+    ticks = 0
+    while "ack" not in result and ticks < 50:
+        r.tick()
+        ticks += 1
+        t.join(0.05)
+    t.join(1)
+    assert ticks == 1  # the loop took the new gait in its next tick, without stopping
+    ack = result["ack"]
+    assert ack["takes_effect"] == "at the next cycle boundary" and 0 <= ack["switch_in_s"] <= 2.0
+    assert store.load_design()[0] == Design(FAST)
+    assert r.rt.trajectory.gait == nominal_design().gait
+    r.seconds(2.5)
+    [switch] = r.rt.trajectory.switches
+    assert switch.gait == FAST and switch.phase == math.floor(switch.phase)
+
+
+def test_invalid_push_is_refused_and_the_running_gait_is_unchanged(rig, tmp_path):
+    store = StateStore(tmp_path)
+    r = rig(store=store)
+    _walk(r)
+    r.seconds(0.5)
+    bad = nominal_design().to_dict()
+    bad["gait"]["period_s"] = 30.0
+    with pytest.raises(Refusal) as info:
+        r.rt.handle(Request("push", 2, {"design": bad, "force": False}))
+    assert info.value.reason == messages.INVALID_DESIGN
+    assert info.value.problems[0]["field"] == "gait.period_s"
+    other_whegs = nominal_design().to_dict()
+    other_whegs["morphology"]["back_wheg_length_mm"] = 80.0
+    with pytest.raises(Refusal) as info:
+        r.rt.handle(Request("push", 3, {"design": other_whegs, "force": False}))
+    assert info.value.reason == messages.MORPHOLOGY_MISMATCH
+    assert r.rt.trajectory.gait == nominal_design().gait and r.rt.trajectory.pending is None
+    assert not store.design_path.exists()
+
+
+def test_shutdown_leaves_every_servo_at_zero_speed_with_torque_off(rig):
+    r = rig()
+    _walk(r)
+    r.seconds(1.0)
+    assert all(torque == 1 for _, torque in r.servo_state().values())
+    assert r.rt.safe_stop()
+    assert r.servo_state() == {str(i): (0, 0) for i in range(1, 7)}
+
+
+def test_silent_servo_stops_all_legs_after_a_few_failures_and_status_still_answers(rig):
+    r = rig()
+    _walk(r)
+    r.seconds(0.5)
+    r.sim.add_fault(parse_fault("silent@3"))
+    r.tick(r.config.max_bus_failures + 2)
+    assert r.rt.mode == "stop" and r.rt.fault.kind == "bus"
+    assert "consecutive bus failures" in r.rt.fault.detail
+    state = r.servo_state()
+    assert all(state[str(i)] == (0, 0) for i in (1, 2, 4, 5, 6))
+    status = r.rt.handle(Request("status", 4))
+    assert status["fault"]["kind"] == "bus" and status["mode"] == "stop"
+    with pytest.raises(Refusal) as info:
+        _mode(r, "walk")
+    assert info.value.reason == messages.FAULT
+    r.sim.clear_faults()
+    assert _mode(r, "walk")["mode"] == "walk"
+    assert r.rt.fault is None
+
+
+def test_occasional_dropped_reply_is_retried_not_a_fault(rig):
+    r = rig()
+    _walk(r)
+    r.sim.add_fault(parse_fault("drop@2=0.05"))
+    r.seconds(2.0)
+    assert r.rt.fault is None and r.rt.mode == "walk"
+    assert r.rt.bus_errors > 0
+
+
+def test_low_battery_from_the_servos_stops_the_legs_after_the_debounce(rig):
+    r = rig()
+    _walk(r)
+    r.seconds(0.5)
+    r.sim.add_fault(parse_fault("lowvolt=6.2"))
+    r.seconds(0.3)
+    assert r.rt.fault is None  # not yet: a short sag is not a flat battery
+    r.seconds(1.0)
+    assert r.rt.fault.kind == "battery" and "6.20 V" in r.rt.fault.detail
+    assert r.rt.mode == "stop"
+    with pytest.raises(Refusal, match="still below"):
+        _mode(r, "walk")
+
+
+def test_stalled_servo_raises_an_alert_that_stops_the_legs_and_a_reboot_clears_it(rig):
+    r = rig()
+    _walk(r)
+    r.sim.add_fault(parse_fault("stuck@1"))
+    r.seconds(3.0)
+    assert r.rt.fault is not None and r.rt.fault.kind == "servo", r.logs
+    assert "servo 1 (front_left)" in r.rt.fault.detail
+    assert r.rt.mode == "stop"
+    r.sim.clear_faults()
+    assert _mode(r, "stand")["mode"] == "stand"
+    assert r.rt.fault is None and r.sim.snapshot()["servos"]["1"]["hardware_error_status"] == 0
+
+
+def test_stall_watchdog_zeroes_speeds_and_the_loop_re_enters_through_the_ramp(rig):
+    r = rig()
+    _walk(r)
+    r.seconds(1.0)
+    assert any(speed != 0 for speed, _ in r.servo_state().values())
+    r.time.now += 0.2  # the loop is stuck for 200 ms
+    assert r.rt.watchdog.check()
+    assert all(speed == 0 for speed, _ in r.servo_state().values())
+    assert not r.rt.watchdog.check()  # fires once per stall
+    r.tick()
+    assert r.rt.watchdog.trips == 1 and r.rt.mode == "walk"
+    assert not r.rt.trajectory.settled(r.time.now)  # back on the start-up ramp
+
+
+def test_link_watchdog_stops_walking_without_requests(rig):
+    r = rig(config=replace(RobotConfig(), link_watchdog_s=0.5))
+    _walk(r)
+
+    class Stats:
+        last_valid_request_s = None
+
+        def to_dict(self):
+            return {}
+
+    r.rt.link_stats = Stats()
+    r.seconds(0.4)
+    Stats.last_valid_request_s = r.time.now
+    r.seconds(0.4)
+    assert r.rt.fault is None
+    r.seconds(0.3)
+    assert r.rt.fault.kind == "link_watchdog" and r.rt.mode == "stop"
+
+
+def test_stand_holds_the_pose(rig):
+    r = rig(initial_deg=100.0)
+    r.rt.setup("stand")
+    r.seconds(3.0)
+    assert all(abs(a) < math.radians(3) for a in r.leg_angles())
+
+
+def test_trial_without_a_power_sensor_is_refused_by_name(rig):
+    r = rig()
+    with pytest.raises(Refusal) as info:
+        r.rt.handle(Request("trial_start", 5, {"walk": True}))
+    assert info.value.reason == messages.NO_POWER_SENSOR
+
+
+def _mode(r, mode):
+    import threading
+
+    out = {}
+
+    def call():
+        try:
+            out["ok"] = r.rt.handle(Request("mode", 9, {"mode": mode}))
+        except Refusal as exc:
+            out["err"] = exc
+
+    t = threading.Thread(target=call)
+    t.start()
+    for _ in range(400):
+        r.tick()
+        if not t.is_alive():
+            break
+    t.join(5)
+    if "err" in out:
+        raise out["err"]
+    return out["ok"]
