@@ -1,0 +1,132 @@
+"""Walking on the servo bus, driven from the laptop side: trajectory, gait switch, status, power trial.
+
+Tolerance for following the trajectory (stated here, checked below): after the start-up ramp the
+median leg-angle error is under 5 deg and no sample is off by more than 25 deg; crossing the
+XL-320's 60 deg blind arc is open loop (as on the original firmware), which is where the larger
+errors come from.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+
+import pytest
+
+from hil.suite.legs import CONFIG, telemetry_leg_angles, tracking_errors_deg
+from shared.buehler import clock_for
+from shared.leg_control import wrap_angle
+from shared.legs import PHASE_OFFSETS
+from shared.schema import Gait
+
+MEDIAN_TOLERANCE_DEG = 5.0
+MAX_TOLERANCE_DEG = 25.0
+
+
+def _settled_walking(robot):
+    return robot.wait_for(lambda s: s["mode"] == "walk" and s["pending_gait"] is None
+                          and s["uptime_s"] > CONFIG.start_ramp_s + 0.5, timeout_s=15)
+
+
+def test_status_reports_mode_gait_loop_faults_battery_and_energy(robot, hardware):
+    result = robot.codesign("status")
+    assert result.returncode == 0, result.stderr
+    status = json.loads(result.stdout)
+    for key in ("mode", "gait", "loop", "fault", "faults", "battery", "energy"):
+        assert key in status
+    loop = status["loop"]
+    assert loop["rate_hz"] == 200.0
+    assert loop["rate_reached_hz"] == pytest.approx(200.0, rel=0.1)
+    assert {"overruns", "jitter_p99_ms", "cpu_per_tick_ms"} <= set(loop)
+    assert status["fault"] is None
+    assert status["battery"]["voltage_v"] > CONFIG.battery_min_v
+    if hardware.power_spec:
+        assert status["energy"]["energy_j"] > 0
+
+
+def test_legs_follow_the_commanded_trajectory(robot, telemetry):
+    _settled_walking(robot)
+    time.sleep(1.0)
+    status = robot.status()
+    assert status["mode"] == "walk" and status["pending_gait"] is None
+    window = max(2.0, status["gait"]["period_s"])
+    samples = telemetry.telemetry_lines(since_mono_s=status["clock_s"] - window)
+    samples = [s for s in samples if s["mono_s"] <= status["clock_s"]]
+    assert len(samples) > 50
+    errors = tracking_errors_deg(status, samples)
+    assert errors[len(errors) // 2] < MEDIAN_TOLERANCE_DEG
+    assert errors[-1] < MAX_TOLERANCE_DEG
+
+
+def test_the_runtime_own_readings_agree_with_its_phase(robot):
+    """Runs on a real robot too: the servos' own position readings against the clock."""
+    _settled_walking(robot)
+    worst = []
+    for _ in range(5):
+        status = robot.status()
+        clock = clock_for(Gait(**status["gait"]))
+        for leg, off in zip(status["legs"], PHASE_OFFSETS):
+            if leg["angle_deg"] is not None:
+                target = clock.angle(status["phase"] + off)
+                worst.append(abs(math.degrees(wrap_angle(math.radians(leg["angle_deg"]) - target))))
+        time.sleep(0.1)
+    worst.sort()
+    # The reading is up to one tick older than the phase in the same status.
+    assert worst[len(worst) // 2] < MEDIAN_TOLERANCE_DEG + 3.0
+    assert worst[-1] < MAX_TOLERANCE_DEG + 5.0
+
+
+def test_pushed_gait_switches_at_the_cycle_boundary_without_a_jump(robot, telemetry, tmp_path):
+    before = _settled_walking(robot)
+    old = Gait(**before["gait"])
+    new = Gait(1.0, 0.5, -10.0, 50.0) if old.period_s != 1.0 else Gait(2.0, 0.42, 0.0, 40.0)
+    path = tmp_path / "gait.json"
+    path.write_text(json.dumps({"schema": "rhex-design/1", "gait": new.to_dict(), "meta": {"name": "hil"}}))
+    t_sent = time.monotonic()
+    result = robot.codesign("push", str(path))
+    assert result.returncode == 0, result.stderr
+    ack = json.loads(result.stdout)
+    assert ack["accepted"] and ack["takes_effect"] == "at the next cycle boundary"
+    assert ack["running_gait"] == old.to_dict() and ack["design"]["gait"] == new.to_dict()
+    after = robot.wait_for(lambda s: s["last_switch"] is not None and s["last_switch"]["gait"] == new.to_dict(),
+                           timeout_s=old.period_s + 5)
+    switch = after["last_switch"]
+    assert switch["phase"] == math.floor(switch["phase"])
+    assert t_sent - 0.05 <= switch["clock_s"] <= t_sent + old.period_s + 1.0
+    # The switch is where the old clock's phase reached that whole number.
+    expected = before["clock_s"] + (switch["phase"] - before["phase"]) * old.period_s
+    assert switch["clock_s"] == pytest.approx(expected, abs=0.02)
+    time.sleep(0.3)
+    samples = telemetry.telemetry_lines(since_mono_s=switch["clock_s"] - 0.5)
+    samples = [s for s in samples if s["mono_s"] <= switch["clock_s"] + 0.3]
+    fastest = max(clock_for(old).fast_rate_rad_s, clock_for(new).fast_rate_rad_s)
+    for a, b in zip(samples, samples[1:]):
+        dt = b["mono_s"] - a["mono_s"]
+        step = max(abs(wrap_angle(x - y)) for x, y in zip(telemetry_leg_angles(a), telemetry_leg_angles(b)))
+        assert step <= (fastest * 1.5) * dt + math.radians(2.0), f"leg jumped {math.degrees(step):.1f} deg"
+    # Settled on the new gait: it follows the new clock.
+    time.sleep(CONFIG.switch_blend_s + 1.0)
+    status = robot.status()
+    assert status["gait"] == new.to_dict()
+    samples = [s for s in telemetry.telemetry_lines(since_mono_s=status["clock_s"] - 1.0)
+               if s["mono_s"] <= status["clock_s"]]
+    errors = tracking_errors_deg(status, samples)
+    assert errors[len(errors) // 2] < MEDIAN_TOLERANCE_DEG
+
+
+def test_power_trial_prints_energy_mean_power_and_efficiency(robot, hardware):
+    if not hardware.power_spec:
+        pytest.skip("no power sensor (set RHEX_HIL_POWER for a real robot)")
+    result = robot.codesign("trial", "--seconds", "1.0", "--distance-m", "0.25", "--json")
+    assert result.returncode == 0, result.stderr
+    trial = json.loads(result.stdout)
+    assert trial["duration_s"] == pytest.approx(1.0, abs=0.3)
+    assert trial["efficiency_m_per_j"] == pytest.approx(0.25 / trial["energy_j"])
+    if hardware.simulated:
+        # The simulated sensor is fed a fixed 7.4 V x 0.5 A.
+        assert trial["mean_power_w"] == pytest.approx(3.7, rel=0.02)
+        assert trial["energy_j"] == pytest.approx(3.7 * trial["duration_s"], rel=0.02)
+    text = robot.codesign("trial", "--seconds", "0.3")
+    assert text.returncode == 0 and "energy_j:" in text.stdout and "mean_power_w:" in text.stdout
+    assert robot.status()["mode"] == "walk"
