@@ -37,6 +37,8 @@ from hil.xl320_sim import SimulatedXL320
 DEFAULT_IDS = (1, 2, 3, 4, 5, 6)
 DEFAULT_BAUD = 1_000_000
 PROTECTION_STEP_S = 0.005
+#: Shortest stretch the plants are advanced by: one substep (a leg at full speed turns 0.012 rad in it).
+MIN_ADVANCE_S = 0.001
 #: Inter-byte gap after which a servo drops a packet it has begun to receive.
 BYTE_GAP_S = 0.0015
 
@@ -191,6 +193,8 @@ class SimulatedBus:
         with self.lock:
             t_s = self.clock() if t_s is None else t_s
             remaining = t_s - self._now
+            if remaining < MIN_ADVANCE_S:
+                return  # packets 0.1 ms apart need no physics in between; the time is kept for later
             while remaining > 1e-9:
                 busy = any(s.torque_enabled or s.plant.speed_rad_s != 0.0 for s in self.servos)
                 step = min(remaining, self.protection_step_s) if busy else remaining
@@ -264,13 +268,12 @@ class SimulatedBus:
             return [[(s, r) for s in targets for r in [s.handle(request, packet.servo_id, t_s)] if r is not None]]
         if isinstance(request, p.SyncRead | p.BulkRead):
             order = request.ids if isinstance(request, p.SyncRead) else tuple(i for i, _, _ in request.items)
+            by_id: dict[int, list[SimulatedXL320]] = {}
+            for s in listeners:
+                by_id.setdefault(s.servo_id, []).append(s)
             groups = []
-            seen = set()
-            for servo_id in order:
-                if servo_id in seen:
-                    continue
-                seen.add(servo_id)
-                group = [(s, r) for s in listeners if s.servo_id == servo_id
+            for servo_id in dict.fromkeys(order):
+                group = [(s, r) for s in by_id.get(servo_id, ())
                          for r in [s.handle(request, p.BROADCAST_ID, t_s)] if r is not None]
                 if group:
                     groups.append(group)

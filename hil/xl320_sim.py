@@ -2,8 +2,9 @@
 
 ``SimulatedXL320.handle(request, broadcast, now_s)`` executes one decoded Protocol 2.0 request
 the way the real servo does and returns the status packet it sends (or None):
-- status return level (17): 0 answers pings only, 1 pings and reads, 2 everything; a broadcast
-  is answered only for ping, sync read and bulk read; the reply carries the ID the request used.
+- status return level (17): 0 answers pings only, 1 pings and reads, 2 everything (the level in
+  force when the request arrived); a broadcast is answered only for ping, sync read and bulk read;
+  the reply carries the ID the servo had when the request arrived.
 - reads may span undefined gaps (read as 0) but not run past the table; writes are checked whole
   against ``firmware_py.xl320.control_table`` (EEPROM locked while torque is on: access error;
   out of range: data range error; undefined or read-only: access error) and change nothing if refused.
@@ -223,12 +224,15 @@ class SimulatedXL320:
     def handle(self, request: p.Request, request_id: int, now_s: float) -> p.Status | None:
         """Execute ``request`` (sent to ``request_id``: this servo's ID or broadcast); the reply or None."""
         broadcast = request_id == p.BROADCAST_ID
-        reply_id = self.servo_id  # read before the request can change it: replies use the old ID
+        # Decided before the request can change them: the reply uses the old ID, and whether there
+        # is a reply at all follows the status return level the request arrived under.
+        reply_id = self.servo_id
+        answers = self._answers(request, broadcast)
         try:
             params = self._execute(request, now_s)
         except ct.Refused as exc:
-            return self._status(reply_id, exc.error_number) if self._answers(request, broadcast) else None
-        if not self._answers(request, broadcast):
+            return self._status(reply_id, exc.error_number) if answers else None
+        if not answers:
             return None
         return self._status(reply_id, 0, params)
 

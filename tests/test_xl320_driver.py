@@ -104,6 +104,7 @@ def test_write_speeds_is_one_sync_write_and_the_legs_turn(servos):
     before = bus.stats.by_instruction.get("SYNC_WRITE", 0)
     start = driver.read_positions(IDS)
     driver.write_speeds({1: 0.5, 2: -0.5, 3: 0.0, 4: 0.5, 5: 0.5, 6: 0.5})
+    assert wait_until(lambda: bus.stats.by_instruction["SYNC_WRITE"] == before + 1)  # the bus runs in its own thread
     assert bus.stats.by_instruction["SYNC_WRITE"] == before + 1
     with bus.lock:
         assert [s.moving_speed_raw for s in bus.servos[:3]] == [512, 1024 + 512, 0]
@@ -371,3 +372,47 @@ def test_hostile_replies_raise_bus_errors_only(responder, reply):
                 op()
             except BusError:
                 pass
+
+
+# --- realtime: replies never come before the line could have carried them ---------------------
+
+def sync_read_wire_time_s(n: int, return_delay_s: float) -> float:
+    request = len(p.sync_read(37, 2, list(range(1, n + 1))).encode())
+    reply = len(p.status(1, 0, b"\x00\x00").encode())
+    return p.wire_time_s(request + n * reply, 1_000_000) + n * return_delay_s
+
+
+def test_realtime_pty_bus_spends_wire_time_and_return_delays():
+    bus = SimulatedBus(realtime=True, eeprom={"return_delay_time": 254})  # 508 us per reply
+    server = served(bus)
+    try:
+        with ServoBus.open(server.path, timing=TIMING) as driver:
+            driver.read_positions(IDS)
+            t0 = time.perf_counter()
+            driver.read_positions(IDS)
+            elapsed = time.perf_counter() - t0
+        assert elapsed >= sync_read_wire_time_s(6, 508e-6) - 0.0002
+    finally:
+        server.close()
+
+
+def test_realtime_in_process_bus_spends_wire_time_and_return_delays():
+    with ServoBus.open("rhexsim://?ids=1-6&realtime=1") as driver:
+        driver.read_positions(IDS)
+        t0 = time.perf_counter()
+        driver.read_positions(IDS)
+        elapsed = time.perf_counter() - t0
+    assert elapsed >= sync_read_wire_time_s(6, 500e-6)
+
+
+def test_a_reply_shorter_than_the_read_is_corrupt_not_its_crc_as_data(responder):
+    timing = ReplyTiming(latency_s=0.0, return_delay_s=0.0, margin_s=0.01)
+    with ServoBus.open(responder.path, timing=timing) as driver:
+        responder.reply = p.status(1, 0, b"\x05").encode()
+        assert driver.read_register(1, "led") == 5
+        responder.reply = p.status(1).encode()  # e.g. a late acknowledgement of an earlier write
+        with pytest.raises(CorruptReplyError, match="0 byte"):
+            driver.read_register(1, "led")
+        responder.reply = p.status(1, 0, b"\x10").encode() + p.status(2, 0, b"\x10").encode()
+        with pytest.raises(CorruptReplyError, match="1 byte"):
+            driver.read_positions([1, 2])

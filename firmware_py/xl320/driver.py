@@ -154,6 +154,27 @@ class ServoBus:
         else:
             self.alerts.discard(servo_id)
 
+    def _receive_data(self, servo_id: int, length: int, what: str) -> bytes:
+        """The parameters of ``servo_id``'s next status packet, which must be exactly ``length`` bytes.
+
+        The SDK's own ``readRx`` slices ``length`` bytes after the error byte whatever the packet's
+        LEN says, so a short reply (a stale write acknowledgement, an error status) would hand
+        back its CRC as data; the full packet is checked here instead.
+        """
+        while True:
+            rx, result = self._call(what, self.packet.rxPacket, self.port, False)
+            if result != sdk.COMM_SUCCESS or rx[4] == servo_id:
+                break
+        self._check(what, servo_id, result, rx[8] if result == sdk.COMM_SUCCESS else 0)
+        try:
+            reply = _status_of(rx)
+        except ProtocolError as exc:
+            raise CorruptReplyError(f"servo {servo_id} {what}: {exc}", servo_id) from exc
+        if len(reply.params) != length:
+            raise CorruptReplyError(f"servo {servo_id} answered a {what} with {len(reply.params)} byte(s), "
+                                    f"not {length}", servo_id)
+        return reply.params
+
     def _retrying(self, fn):
         attempts = self.retries + 1
         for attempt in range(attempts):
@@ -193,13 +214,13 @@ class ServoBus:
     def read_bytes(self, servo_id: int, address: int, length: int) -> bytes:
         _check_unicast(servo_id)
 
+        what = f"read of {length} byte(s) at {address}"
+
         def once() -> bytes:
-            data, result, error = self._call("read", self.packet.readTxRx, self.port, servo_id, address, length)
-            self._check(f"read of {length} byte(s) at {address}", servo_id, result, error)
-            if len(data) != length:
-                raise CorruptReplyError(f"servo {servo_id} answered a {length}-byte read with {len(data)} byte(s)",
-                                        servo_id)
-            return bytes(data)
+            with self.port.lock:
+                result = self._call("read", self.packet.readTx, self.port, servo_id, address, length)
+                self._check(what, servo_id, result)
+                return self._receive_data(servo_id, length, what)
 
         return self._retrying(once)
 
@@ -364,12 +385,7 @@ class ServoBus:
                 self._check("sync read", None, result)
                 out: dict[int, bytes] = {}
                 for servo_id in ids:
-                    data, result, error = self._call("sync read", self.packet.readRx, self.port, servo_id, length)
-                    self._check("sync read", servo_id, result, error)
-                    if len(data) != length:
-                        raise CorruptReplyError(f"servo {servo_id} answered a {length}-byte sync read with "
-                                                f"{len(data)} byte(s)", servo_id)
-                    out[servo_id] = bytes(data)
+                    out[servo_id] = self._receive_data(servo_id, length, "sync read")
                 return out
 
         return self._retrying(once)
@@ -394,4 +410,6 @@ def _status_of(rx: list[int] | None) -> p.Status:
     if not rx or len(rx) < p.MIN_STATUS_PACKET:
         raise ProtocolError("status packet too short")
     length = rx[5] | (rx[6] << 8)
+    if length < 4 or len(rx) < 7 + length:
+        raise ProtocolError(f"status packet LEN {length} does not fit its {len(rx)} bytes")
     return p.Status(rx[4], rx[8], bytes(rx[9:7 + length - 2]))
