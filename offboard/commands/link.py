@@ -19,13 +19,14 @@ EXIT_REFUSED = 3
 EXIT_TIMEOUT = 4
 
 
-def _link_args(p: argparse.ArgumentParser) -> None:
+def _link_args(p: argparse.ArgumentParser, timeout_s: float = 2.0) -> None:
     p.add_argument("--link", required=True, metavar="URL",
                    help="the robot's link: a serial port (/dev/ttyUSB0), the pty path 'rhex-robot run --link pty' "
                         "printed, socket://HOST:PORT, or can://INTERFACE/CHANNEL")
     p.add_argument("--key", default=None, metavar="FILE", help="pre-shared key file, if the robot requires one")
     p.add_argument("--baud", type=int, default=115200, help="serial baud rate (default 115200)")
-    p.add_argument("--timeout", type=positive_float, default=2.0, help="seconds to wait for each reply (default 2)")
+    p.add_argument("--timeout", type=positive_float, default=timeout_s,
+                   help=f"seconds to wait for each reply (default {timeout_s:g})")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -60,7 +61,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                                    "speeds, torque off. walk or stand after a safety stop clears it if its cause "
                                    "has gone.")
     p.add_argument("mode", choices=("walk", "stand", "stop"))
-    _link_args(p)
+    # Clearing a servo fault reboots servos on the robot: up to about a second each.
+    _link_args(p, timeout_s=12.0)
     p.set_defaults(func=run_mode)
 
     p = sub.add_parser("keygen", help="write a new pre-shared link key file",

@@ -1,0 +1,62 @@
+"""The laptop commands' and ``rhex-robot run``'s exit statuses and one-line errors (no robot needed)."""
+
+from __future__ import annotations
+
+import pytest
+
+from firmware_py.cli import main as robot_main
+from firmware_py.link.transport import PtyTransport
+from offboard.cli import main as codesign_main
+
+
+@pytest.fixture
+def silent_robot():
+    robot = PtyTransport()  # a link nobody answers
+    yield robot.path
+    robot.close()
+
+
+def test_status_from_a_silent_robot_is_a_timeout_exit_4(silent_robot, capsys):
+    assert codesign_main(["status", "--link", silent_robot, "--timeout", "0.2"]) == 4
+    err = capsys.readouterr().err
+    assert "no reply to status" in err and err.count("\n") == 1
+
+
+def test_push_of_an_invalid_design_fails_locally_with_exit_2(tmp_path, silent_robot, capsys):
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"schema": "rhex-design/1", "gait": {"period_s": 0}}')
+    assert codesign_main(["push", str(bad), "--link", silent_robot]) == 2
+    assert "gait.period_s" in capsys.readouterr().err
+
+
+def test_missing_key_file_is_exit_2(silent_robot, tmp_path, capsys):
+    assert codesign_main(["status", "--link", silent_robot, "--key", str(tmp_path / "none.key")]) == 2
+    assert "keygen" in capsys.readouterr().err
+
+
+def test_keygen_writes_once_and_never_overwrites(tmp_path, capsys):
+    path = tmp_path / "k"
+    assert codesign_main(["keygen", str(path)]) == 0
+    first = path.read_text()
+    assert codesign_main(["keygen", str(path)]) == 2
+    assert path.read_text() == first and "never overwritten" in capsys.readouterr().err
+
+
+def test_unopenable_link_port_is_exit_2(capsys):
+    assert codesign_main(["status", "--link", "/dev/no-such-radio"]) == 2
+    assert "cannot open link port" in capsys.readouterr().err
+
+
+def test_robot_run_with_a_missing_bus_is_one_line_exit_2(tmp_path, capsys):
+    code = robot_main(["run", "--bus", "/dev/no-such-servo-bus", "--link", "pty", "--state-dir", str(tmp_path)])
+    assert code == 2
+    err = capsys.readouterr().err
+    assert "no-such-servo-bus" in err and "Traceback" not in err
+
+
+def test_robot_run_with_a_bad_config_names_the_key(tmp_path, capsys):
+    config = tmp_path / "robot.toml"
+    config.write_text("[loop]\nrate_hz = -5\n")
+    code = robot_main(["run", "--bus", "rhexsim://", "--link", "pty", "--config", str(config),
+                       "--state-dir", str(tmp_path)])
+    assert code == 2 and "loop.rate_hz: out of range" in capsys.readouterr().err
