@@ -100,3 +100,36 @@ def idle_power(supply_v: float, spec: MotorSpec = XL320) -> float:
 def supply_current(drive_torque_nm: float, speed_rad_s: float, supply_v: float, spec: MotorSpec = XL320) -> float:
     """Current one servo draws from the supply (A), idle draw included."""
     return (supply_power(drive_torque_nm, speed_rad_s, spec) + idle_power(supply_v, spec)) / supply_v
+
+
+def servo_group_powers(command_ratios: list[float], speeds_rad_s: list[float], supply_v: float,
+                       torque_enabled: list[bool] | None = None,
+                       spec: MotorSpec = XL320) -> tuple[float, float, float]:
+    """Summed over a group of servos: (supply W with idle draw, mechanical W, signed W).
+
+    The same model as ``drive_torque`` + ``supply_power`` + ``idle_power`` per servo, in one call
+    for a simulator's hot loop; mechanical sums max(0, tau * omega) per servo, signed sums tau *
+    omega. A servo with torque disabled drives nothing (and draws only its idle current).
+    """
+    gain = spec.stall_torque_nm * supply_v / spec.rated_voltage_v
+    slope = spec.damping_nm_s_per_rad
+    kt = spec.torque_constant_nm_per_a
+    r = spec.winding_resistance_ohm
+    ke = spec.back_emf_v_s_per_rad
+    electrical = len(command_ratios) * spec.idle_current_a * supply_v
+    mechanical = signed = 0.0
+    enabled = torque_enabled if torque_enabled is not None else [True] * len(command_ratios)
+    for u, w, on in zip(command_ratios, speeds_rad_s, enabled):
+        if not on:
+            continue
+        u = clamp_ratio(u)
+        tau = gain * u - slope * w
+        current = tau / kt
+        p_el = current * (current * r + ke * w)
+        if p_el > 0.0:
+            electrical += p_el
+        p = tau * w
+        signed += p
+        if p > 0.0:
+            mechanical += p
+    return electrical, mechanical, signed

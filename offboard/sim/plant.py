@@ -1,0 +1,285 @@
+"""The simulated MiniRHex as a plant: six XL-320s driven by servo-frame output ratios.
+
+The controller lives outside (``shared.gait_tick`` in a trial, or the real robot runtime over a
+simulated servo bus in the digital twin). ``RobotPlant.advance(dt_s, ratios)`` holds the six
+ratios for ``dt_s`` (zero-order hold) and steps MuJoCo; the motor model is native MuJoCo (see
+``offboard.sim.model``), so no Python runs per physics step.
+
+Read-outs are per leg, in leg order 1..6 and in the servo frame (right side mirrored, ``servo =
+mirror * leg + zero_offset``): angle, speed, drive torque, winding and supply current, supply
+power, plus the supply voltage, simulation time and body pose. ``metrics`` scores what has been
+run since ``start_scoring`` (``offboard.sim.scoring``).
+
+Energy follows ``shared.xl320_motor``: at both ends of each ``advance`` the drive torque
+``drive_torque(u, omega, V)`` (the actuator's force, exactly) gives the supply power
+``supply_power + idle_power`` per servo, the mechanical power ``max(0, tau omega)`` and the signed
+``tau omega``; each is integrated by the trapezoid rule over the hold, during which ``u`` is
+constant, so with ``dt_s`` = 5 ms the error against sampling every 1 ms step is well under 1 %
+(docs/simulation.md gives the measured figure).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+
+import mujoco
+import numpy as np
+
+from firmware_py.xl320.units import DEFAULT_ZERO_OFFSET_RAD
+from offboard.sim import materials, scoring
+from offboard.sim.model import compile_scene, robot_spec
+from shared.legs import LEGS, MIRROR_SIGNS
+from shared.schema import Design
+from shared.xl320_motor import MotorSpec, drive_torque, idle_power, servo_group_powers, supply_power
+
+TWO_PI = 2.0 * math.pi
+N_LEGS = len(LEGS)
+# MuJoCo resets the state itself when it diverges and counts a warning; looking every 0.2 s of
+# simulated time (and before scoring) catches it without a Python call per step.
+WARNING_CHECK_STEPS = 200
+
+
+class PlantError(ValueError):
+    """A bad command to the plant (wrong number of ratios, NaN, a step that is not whole steps)."""
+
+
+class SimulationError(RuntimeError):
+    """MuJoCo reported an unstable or invalid state (a warning during stepping)."""
+
+
+class RobotPlant:
+    """The MiniRHex on a terrain, stepped by ``advance``; see the module docstring."""
+
+    def __init__(self, design: Design, terrain: str = "flat", seed: int = 0,
+                 supply_voltage_v: float = materials.SUPPLY_VOLTAGE_V,
+                 zero_offsets_rad: Sequence[float] | None = None,
+                 n_links: int = materials.LINKS_PER_WHEG, motor: MotorSpec = materials.MOTOR) -> None:
+        self.design = design
+        self.terrain = terrain
+        self.seed = int(seed)
+        self.motor = motor
+        self.spec = robot_spec(design.require_morphology(), n_links)
+        self.model, scene = compile_scene(design, terrain, seed, n_links)
+        self.up = scene.up
+        self.terrain_spec = scene.spec
+        self.data = mujoco.MjData(self.model)
+        self.mass_kg = float(self.model.body_mass.sum())
+        offsets = [DEFAULT_ZERO_OFFSET_RAD] * N_LEGS if zero_offsets_rad is None else list(zero_offsets_rad)
+        if len(offsets) != N_LEGS:
+            raise PlantError(f"expected {N_LEGS} zero offsets (legs 1..6), got {len(offsets)}")
+        self.zero_offsets_rad = tuple(float(z) for z in offsets)
+        m = self.model
+        hips = [m.joint(f"hip_{leg.number}") for leg in LEGS]
+        self._hip_qpos = np.array([j.qposadr[0] for j in hips])
+        self._hip_dof = np.array([j.dofadr[0] for j in hips])
+        self._actuators = [m.actuator(f"servo_{leg.number}").id for leg in LEGS]
+        self._base = m.body("base").id
+        self._mirror = MIRROR_SIGNS
+        self._bias_on = float(m.actuator_biasprm[self._actuators[0], 2])
+        self._home = m.key("home").id
+        self._supply_v = float(supply_voltage_v)
+        self._set_gain()
+        self.reset()
+
+    # Set-up
+
+    def reset(self) -> None:
+        """Back to the home keyframe, commands zero, torque on, scoring restarted."""
+        mujoco.mj_resetDataKeyframe(self.model, self.data, self._home)
+        mujoco.mj_forward(self.model, self.data)
+        self._ratios = [0.0] * N_LEGS
+        self._torque_on = [True] * N_LEGS
+        self.data.ctrl[:] = 0.0
+        for a in self._actuators:
+            self.model.actuator_biasprm[a, 2] = self._bias_on
+        self._speeds = self._read_speeds()
+        self._unchecked_steps = 0
+        self.start_scoring()
+
+    def start_scoring(self) -> None:
+        """From now on: the initial pose x_i, zero energies, zero time, max tilt reset."""
+        self._score_t0 = float(self.data.time)
+        self._initial_pos, self._initial_rot = self.body_pose_matrix()
+        self.electrical_energy_j = 0.0
+        self.mechanical_energy_j = 0.0
+        self.signed_energy_j = 0.0
+        self.max_tilt_rad = scoring.tilt_rad(self._initial_rot, self.up)
+
+    @property
+    def timestep_s(self) -> float:
+        return float(self.model.opt.timestep)
+
+    @property
+    def time_s(self) -> float:
+        """Simulation time since the plant was reset."""
+        return float(self.data.time)
+
+    @property
+    def scored_time_s(self) -> float:
+        return float(self.data.time) - self._score_t0
+
+    @property
+    def supply_voltage_v(self) -> float:
+        return self._supply_v
+
+    @supply_voltage_v.setter
+    def supply_voltage_v(self, volts: float) -> None:
+        if not (volts > 0.0 and math.isfinite(volts)):
+            raise PlantError(f"supply voltage must be positive and finite, got {volts!r}")
+        self._supply_v = float(volts)
+        self._set_gain()
+
+    def _set_gain(self) -> None:
+        # The torque-speed line's stall end scales with the supply voltage; its slope does not.
+        gain = self.motor.stall_torque_nm * self._supply_v / self.motor.rated_voltage_v
+        for a in self._actuators:
+            self.model.actuator_gainprm[a, 0] = gain
+
+    # Stepping
+
+    def advance(self, dt_s: float, ratios_by_leg: Sequence[float] | Mapping[int, float] | None = None,
+                torque_enabled: Sequence[bool] | Mapping[int, bool] | None = None) -> None:
+        """Hold servo-frame ``ratios_by_leg`` (six, leg order 1..6, or {leg: ratio}; legs left out
+        keep their last command) for ``dt_s`` seconds, a whole number of physics steps. Ratios are
+        clamped to [-1, 1]; a servo with torque disabled free-wheels (no drive, no back-EMF braking).
+        """
+        steps = self._steps_of(dt_s)
+        if ratios_by_leg is not None:
+            self._ratios = self._merge(ratios_by_leg, self._ratios, "ratio", _ratio_value)
+        if torque_enabled is not None:
+            old = list(self._torque_on)
+            self._torque_on = self._merge(torque_enabled, self._torque_on, "torque_enabled", bool)
+            if old != self._torque_on:
+                for a, on in zip(self._actuators, self._torque_on):
+                    self.model.actuator_biasprm[a, 2] = self._bias_on if on else 0.0
+        u = [r if on else 0.0 for r, on in zip(self._ratios, self._torque_on)]
+        self.data.ctrl[:] = u
+        on = self._torque_on
+        p0 = self._powers(u, self._speeds, on)
+        mujoco.mj_step(self.model, self.data, nstep=steps)
+        self._unchecked_steps += steps
+        if self._unchecked_steps >= WARNING_CHECK_STEPS:
+            self.check_stable()
+        self._speeds = self._read_speeds()
+        p1 = self._powers(u, self._speeds, on)
+        dt = steps * self.timestep_s
+        self.electrical_energy_j += 0.5 * dt * (p0[0] + p1[0])
+        self.mechanical_energy_j += 0.5 * dt * (p0[1] + p1[1])
+        self.signed_energy_j += 0.5 * dt * (p0[2] + p1[2])
+        xm = self.data.xmat[self._base]
+        up = self.up
+        c = xm[2] * up[0] + xm[5] * up[1] + xm[8] * up[2]
+        tilt = math.acos(max(-1.0, min(1.0, float(c))))
+        if tilt > self.max_tilt_rad:
+            self.max_tilt_rad = tilt
+
+    def _steps_of(self, dt_s: float) -> int:
+        h = self.timestep_s
+        if not (isinstance(dt_s, (int, float)) and dt_s > 0.0 and math.isfinite(dt_s)):
+            raise PlantError(f"dt_s must be a positive number of seconds, got {dt_s!r}")
+        steps = int(round(dt_s / h))
+        if steps < 1 or abs(steps * h - dt_s) > 1e-6 * h + 1e-12:
+            raise PlantError(f"dt_s = {dt_s!r} s is not a whole number of {h:g} s physics steps")
+        return steps
+
+    @staticmethod
+    def _merge(values, current: list, what: str, convert) -> list:
+        out = list(current)
+        if isinstance(values, Mapping):
+            for leg, v in values.items():
+                if not isinstance(leg, int) or not 1 <= leg <= N_LEGS:
+                    raise PlantError(f"{what}: unknown leg {leg!r}, legs are 1..{N_LEGS}")
+                out[leg - 1] = convert(v)
+            return out
+        values = list(values)
+        if len(values) != N_LEGS:
+            raise PlantError(f"{what}: expected {N_LEGS} values (legs 1..6), got {len(values)}")
+        return [convert(v) for v in values]
+
+    def check_stable(self) -> None:
+        """Raise ``SimulationError`` if MuJoCo has flagged an unstable state since the reset."""
+        self._unchecked_steps = 0
+        warnings = self.data.warning
+        for code in (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQVEL,
+                     mujoco.mjtWarning.mjWARN_BADQPOS):
+            if warnings[code].number:
+                raise SimulationError(f"MuJoCo reported {mujoco.mjtWarning(code).name} at t = "
+                                      f"{self.data.time:.3f} s: the simulation became unstable")
+
+    def _read_speeds(self) -> list[float]:
+        return [s * v for s, v in zip(self._mirror, self.data.qvel[self._hip_dof].tolist())]
+
+    def _powers(self, u: list[float], speeds: list[float], on: list[bool]) -> tuple[float, float, float]:
+        return servo_group_powers(u, speeds, self._supply_v, on, self.motor)
+
+    # Read-outs (servo frame, leg order 1..6)
+
+    def servo_angles_rad(self) -> list[float]:
+        """True servo-frame angles in [0, 2 pi) (what the position sensor would see, before quantising)."""
+        q = self.data.qpos[self._hip_qpos].tolist()
+        return [(s * a + z) % TWO_PI for s, a, z in zip(self._mirror, q, self.zero_offsets_rad)]
+
+    def leg_angles_rad(self) -> list[float]:
+        """Unwrapped leg-frame angles (the hip joints' positions)."""
+        return self.data.qpos[self._hip_qpos].tolist()
+
+    def servo_speeds_rad_s(self) -> list[float]:
+        return list(self._speeds)
+
+    def commanded_ratios(self) -> list[float]:
+        return list(self._ratios)
+
+    def torque_enabled(self) -> list[bool]:
+        return list(self._torque_on)
+
+    def drive_torques_nm(self) -> list[float]:
+        v = self._supply_v
+        return [drive_torque(u, w, v, self.motor) if on else 0.0
+                for u, w, on in zip(self._ratios, self._speeds, self._torque_on)]
+
+    def winding_currents_a(self) -> list[float]:
+        kt = self.motor.torque_constant_nm_per_a
+        return [tau / kt for tau in self.drive_torques_nm()]
+
+    def supply_powers_w(self) -> list[float]:
+        """Electrical power each servo draws from the battery (W), idle electronics included."""
+        idle = idle_power(self._supply_v, self.motor)
+        return [supply_power(tau, w, self.motor) + idle for tau, w in zip(self.drive_torques_nm(), self._speeds)]
+
+    def supply_currents_a(self) -> list[float]:
+        return [p / self._supply_v for p in self.supply_powers_w()]
+
+    @property
+    def total_supply_current_a(self) -> float:
+        return sum(self.supply_currents_a())
+
+    def body_pose(self) -> tuple[tuple[float, float, float], tuple[float, float, float, float]]:
+        """Base position (m) and orientation quaternion (w, x, y, z) in the world."""
+        q = self.data.qpos[:7].tolist()
+        return (q[0], q[1], q[2]), (q[3], q[4], q[5], q[6])
+
+    def body_pose_matrix(self) -> tuple[list[float], list[list[float]]]:
+        pos, quat = self.body_pose()
+        mat = np.zeros(9)
+        mujoco.mju_quat2Mat(mat, np.array(quat))
+        m = mat.tolist()
+        return list(pos), [m[0:3], m[3:6], m[6:9]]
+
+    def metrics(self, power_model: str = "electrical") -> dict:
+        """The paper's metrics of everything run since ``start_scoring``."""
+        self.check_stable()
+        final_pos, final_rot = self.body_pose_matrix()
+        return scoring.score(self._initial_pos, self._initial_rot, final_pos, final_rot, self.scored_time_s,
+                             self.electrical_energy_j, self.mechanical_energy_j, self.signed_energy_j,
+                             self.mass_kg, self.max_tilt_rad, self.up, power_model, materials.GRAVITY_M_S2)
+
+
+def _ratio_value(value: float) -> float:
+    try:
+        r = float(value)
+    except (TypeError, ValueError):
+        raise PlantError(f"ratio {value!r} is not a number") from None
+    if r != r:
+        raise PlantError("ratio is NaN")
+    return -1.0 if r < -1.0 else 1.0 if r > 1.0 else r

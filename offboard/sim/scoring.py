@@ -1,0 +1,100 @@
+"""The paper's scoring of a trial: forward progress in the initial body frame, power, efficiency.
+
+Progress is the first component of the translation of ``x_i^-1 x_f`` (the final body pose in the
+initial body frame): ``R_i^T (p_f - p_i)``'s x. Speed = progress / duration; efficiency = speed /
+mean power = progress / energy (m/J). Poses are (position (3,), rotation (3, 3) world from body).
+
+Power models (``POWER_MODELS``): ``electrical`` (default: each servo's supply power from the
+shared DC-motor model, never negative, plus the servos' idle electronics) and ``mechanical``
+(sum over servos of the positive part of torque x speed). The paper's literal signed sum of
+tau_i x Omega_i is always reported alongside (``paper_signed_*``); it can cancel to near zero or
+below, so it is not offered as an objective.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+POWER_MODELS = ("electrical", "mechanical")
+#: Tilt (from the terrain's up) past which a robot has fallen: it cannot right itself from there.
+FALL_TILT_DEG = 60.0
+
+
+class ScoringError(ValueError):
+    """An unknown power model, or a trial that cannot be scored (zero duration)."""
+
+
+def check_power_model(power_model: str) -> str:
+    if power_model not in POWER_MODELS:
+        raise ScoringError(f"unknown power model {power_model!r}: choose one of {', '.join(POWER_MODELS)}")
+    return power_model
+
+
+def _mat_t_vec(rot: Sequence[Sequence[float]], vec: Sequence[float]) -> list[float]:
+    return [sum(rot[r][c] * vec[r] for r in range(3)) for c in range(3)]
+
+
+def relative_pose(initial_pos: Sequence[float], initial_rot: Sequence[Sequence[float]],
+                  final_pos: Sequence[float], final_rot: Sequence[Sequence[float]]
+                  ) -> tuple[list[float], list[list[float]]]:
+    """``x_i^-1 x_f``: (translation in the initial body frame, rotation R_i^T R_f)."""
+    delta = [f - i for f, i in zip(final_pos, initial_pos)]
+    translation = _mat_t_vec(initial_rot, delta)
+    rel = [[sum(initial_rot[k][r] * final_rot[k][c] for k in range(3)) for c in range(3)] for r in range(3)]
+    return translation, rel
+
+
+def heading_change_rad(rel_rot: Sequence[Sequence[float]]) -> float:
+    """Yaw of the relative rotation: the turn about the initial body's vertical axis."""
+    return math.atan2(rel_rot[1][0], rel_rot[0][0])
+
+
+def tilt_rad(rot: Sequence[Sequence[float]], up: Sequence[float]) -> float:
+    """Angle between the body's z axis and the terrain's up direction."""
+    c = rot[0][2] * up[0] + rot[1][2] * up[1] + rot[2][2] * up[2]
+    return math.acos(max(-1.0, min(1.0, c)))
+
+
+def score(initial_pos: Sequence[float], initial_rot: Sequence[Sequence[float]],
+          final_pos: Sequence[float], final_rot: Sequence[Sequence[float]], duration_s: float,
+          electrical_energy_j: float, mechanical_energy_j: float, signed_energy_j: float,
+          mass_kg: float, max_tilt_rad: float, up: Sequence[float], power_model: str = "electrical",
+          gravity_m_s2: float = 9.81) -> dict:
+    """The metrics of one trial, JSON-serialisable, keyed with units in their names."""
+    check_power_model(power_model)
+    if not duration_s > 0.0:
+        raise ScoringError(f"a trial needs a positive duration, got {duration_s!r}")
+    translation, rel = relative_pose(initial_pos, initial_rot, final_pos, final_rot)
+    distance = translation[0]
+    energy = electrical_energy_j if power_model == "electrical" else mechanical_energy_j
+    speed = distance / duration_s
+    mean_power = energy / duration_s
+    final_tilt = tilt_rad(final_rot, up)
+    flipped = final_tilt > 0.5 * math.pi
+    max_tilt = max(max_tilt_rad, final_tilt)
+    weight_distance = mass_kg * gravity_m_s2 * distance
+    return {
+        "distance_m": distance,
+        "speed_mps": speed,
+        "mean_power_w": mean_power,
+        "energy_j": energy,
+        "efficiency_m_per_j": distance / energy if energy > 0.0 else 0.0,
+        "fell": bool(flipped or max_tilt > math.radians(FALL_TILT_DEG)),
+        "flipped": bool(flipped),
+        "cost_of_transport": energy / weight_distance if distance > 0.0 else None,
+        "max_tilt_deg": math.degrees(max_tilt),
+        "final_tilt_deg": math.degrees(final_tilt),
+        "lateral_drift_m": translation[1],
+        "height_change_m": final_pos[2] - initial_pos[2],
+        "heading_change_deg": math.degrees(heading_change_rad(rel)),
+        "power_model": power_model,
+        "electrical_energy_j": electrical_energy_j,
+        "mechanical_energy_j": mechanical_energy_j,
+        "paper_signed_energy_j": signed_energy_j,
+        "mean_electrical_power_w": electrical_energy_j / duration_s,
+        "mean_mechanical_power_w": mechanical_energy_j / duration_s,
+        "paper_signed_power_w": signed_energy_j / duration_s,
+        "duration_s": duration_s,
+        "mass_kg": mass_kg,
+    }
