@@ -357,3 +357,30 @@ def _mode(r, mode):
     if "err" in out:
         raise out["err"]
     return out["ok"]
+
+
+def test_low_battery_from_the_power_sensor_stops_the_legs_and_energy_is_counted(rig, tmp_path):
+    from firmware_py.power import DEFAULT_SHUNT_OHM, PowerSampler, open_power_sensor
+    from hil.power_server import PowerSimServer
+    from hil.power_sim import FixedSource, SimulatedIna
+
+    source = FixedSource(7.4, 0.5)
+    path = tmp_path / "power.sock"
+    with PowerSimServer(path, {0x40: SimulatedIna("ina226", DEFAULT_SHUNT_OHM, source)}):
+        sensor = open_power_sensor(f"ina226:unix:{path}@0x40")
+        with PowerSampler(sensor, rate_hz=500.0) as sampler:
+            r = rig()
+            r.rt.sampler = sampler
+            _walk(r)
+            r.seconds(0.3)
+            time.sleep(0.2)
+            energy = r.rt.status()["energy"]
+            assert energy["energy_j"] > 0 and energy["voltage_v"] == pytest.approx(7.4, abs=0.01)
+            source.volts = 6.1
+            deadline = time.monotonic() + 5.0
+            while r.rt.fault is None and time.monotonic() < deadline:
+                r.tick()
+                time.sleep(0.002)  # let the sampler (real time) see the new voltage
+        sensor.close()
+    assert r.rt.fault.kind == "battery" and "power sensor" in r.rt.fault.detail
+    assert r.rt.mode == "stop"

@@ -96,7 +96,8 @@ def run(args: argparse.Namespace) -> int:
     for w in warnings:
         log(f"WARNING: {w}")
 
-    bus = ServoBus.open(args.bus, baud=config.bus_baud)
+    # One retry of an idempotent exchange (a read) after a lost or damaged reply, within the tick.
+    bus = ServoBus.open(args.bus, baud=config.bus_baud, retries=1)
     sampler = None
     sensor = None
     transport = None

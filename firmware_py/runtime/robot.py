@@ -49,6 +49,8 @@ from shared.leg_control import LegState
 from shared.schema import Design
 
 COMMAND_TIMEOUT_S = 2.0
+#: How long start-up keeps trying to put the servos in wheel mode before latching a bus fault.
+SETUP_RETRY_S = 3.0
 #: Clearing a servo fault reboots servos (up to a second each).
 RECOVERY_TIMEOUT_S = 10.0
 STOP_ATTEMPTS = 3
@@ -76,6 +78,7 @@ class Runtime:
         self.sampler = sampler
         self.warnings = list(warnings or [])
         self.clock = clock
+        self._sleep = sleep
         self.log = log or (lambda line: print(line, file=sys.stderr, flush=True))
         self.ids = config.servo_ids
         self.mounts = default_mounts(config.zero_offsets_rad)
@@ -132,12 +135,20 @@ class Runtime:
 
     def setup(self, start_mode: str) -> None:
         """Put the servos in wheel mode and enter ``start_mode``; a failure latches a bus fault."""
-        t = self.clock()
-        try:
-            self._configure()
-        except BusError as exc:
-            self._latch("bus", f"servo setup failed: {exc}", t)
-            return
+        deadline = self.clock() + SETUP_RETRY_S
+        while True:
+            t = self.clock()
+            try:
+                self._configure()
+                break
+            except BusError as exc:
+                # Servos boot a little after the companion computer at power-up, and a busy
+                # computer can miss a reply: try again for a while before calling it a fault.
+                if t >= deadline or self._shutdown.is_set():
+                    self._latch("bus", f"servo setup failed: {exc}", t)
+                    return
+                self.log(f"servo setup: {exc}; retrying")
+                self._sleep(0.1)
         if start_mode != "stop":
             try:
                 self._enter(start_mode, t)

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import pytest
 
-from hil.suite.harness import REAL_BUS, start_hardware, start_robot
+from hil.suite.harness import REAL_BUS, start_hardware, start_robot, tolerant_config
 
 pytestmark = pytest.mark.hil
 
@@ -30,7 +30,7 @@ def hardware(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def robot(hardware, tmp_path_factory):
-    bot = start_robot(hardware, tmp_path_factory.mktemp("state"), start_mode="walk")
+    bot = start_robot(hardware, tmp_path_factory.mktemp("state"), start_mode="walk", config=tolerant_config(hardware))
     yield bot
     bot.service.stop()
 

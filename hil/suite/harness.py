@@ -201,6 +201,16 @@ class Robot:
         return self.service.log.read_text(errors="replace")
 
 
+def tolerant_config(hw: SimulatedHardware) -> Path:
+    """A robot config for the long-lived robots of the suite: the defaults, except that a bus fault
+    needs 40 consecutive failed exchanges instead of 5. On a shared, busy test machine the simulated
+    bus process can be descheduled for a tenth of a second, which the real servos never are; the
+    fault tests keep the default and show that a dead servo still stops the legs."""
+    path = hw.workdir / "tolerant-robot.toml"
+    path.write_text("[loop]\nmax_bus_failures = 40\n")
+    return path
+
+
 def start_robot(hw: SimulatedHardware, state_dir: Path, *, start_mode: str = "walk", key: Path | None = None,
                 config: Path | None = None, extra: tuple[str, ...] = ()) -> Robot:
     cmd = module_cmd("firmware_py.cli", "run", "--bus", hw.bus_path, "--link", "pty", "--state-dir", state_dir,

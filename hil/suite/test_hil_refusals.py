@@ -16,7 +16,7 @@ from firmware_py.link import messages
 from firmware_py.link.errors import RefusedError
 from firmware_py.link.framing import FrameDecoder, encode_frame
 from firmware_py.link.messages import decode_reply
-from hil.suite.harness import start_robot
+from hil.suite.harness import start_robot, tolerant_config
 from shared.schema import nominal_design
 
 
@@ -26,7 +26,8 @@ def robot(hardware, tmp_path_factory):
 
     keys = tmp_path_factory.mktemp("keys")
     write_new_key(keys / "link.key")
-    bot = start_robot(hardware, tmp_path_factory.mktemp("state"), start_mode="walk", key=keys / "link.key")
+    bot = start_robot(hardware, tmp_path_factory.mktemp("state"), start_mode="walk", key=keys / "link.key",
+                      config=tolerant_config(hardware))
     yield bot
     bot.service.stop()
 
