@@ -65,6 +65,9 @@ def run(args: argparse.Namespace) -> int:
     def log(line: str) -> None:
         print(f"rhex-robot: {line}", file=sys.stderr, flush=True)
 
+    # The loop thread waits for the GIL when it wakes while the link thread is busy (decoding and
+    # checking a push); CPython's default switch interval of 5 ms is a whole tick at 200 Hz.
+    sys.setswitchinterval(0.0005)
     config = load_config(args.config)
     if args.rate is not None:
         if args.rate > 1000:
