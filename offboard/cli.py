@@ -10,6 +10,8 @@ from shared import cli
 COMMANDS = (
     "offboard.commands.design",
     "offboard.commands.link",
+    "offboard.commands.evaluate",
+    "offboard.commands.view",
 )
 
 

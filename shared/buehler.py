@@ -119,10 +119,23 @@ class BuehlerClock:
 
     def targets(self, t_s: float) -> list[tuple[float, float]]:
         """(angle rad, rate rad/s) for each of the six legs at time ``t_s``, leg order 1..6."""
+        # ``angle`` and ``rate`` fused (the same arithmetic): this runs six times per control tick.
         base = t_s / self.period_s
-        angle = self.angle
-        rate = self.rate
-        return [(angle(base + offset), rate(base + offset)) for offset in PHASE_OFFSETS]
+        start, end = self.phase_slow_start, self.phase_slow_end
+        slow, fast, period = self.slow_per_cycle, self.fast_per_cycle, self.period_s
+        out = []
+        for offset in PHASE_OFFSETS:
+            phase = base + offset
+            turns = math.floor(phase)
+            u = phase - turns
+            if u < start:
+                local, per_cycle = self.slow_start_rad - fast * (start - u), fast
+            elif u < end:
+                local, per_cycle = self.slow_start_rad + slow * (u - start), slow
+            else:
+                local, per_cycle = self.slow_end_rad + fast * (u - end), fast
+            out.append((TWO_PI * turns + local, per_cycle / period))
+        return out
 
 
 def clock_for(gait: Gait) -> BuehlerClock:

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 TWO_PI = 2.0 * math.pi
 DEG = math.pi / 180.0
@@ -49,9 +50,9 @@ def wrap_angle(angle_rad: float) -> float:
     return (angle_rad + math.pi) % TWO_PI - math.pi
 
 
-@dataclass(frozen=True)
-class LegState:
-    """What the loop remembers about one leg between ticks."""
+class LegState(NamedTuple):
+    """What the loop remembers about one leg between ticks (immutable; a NamedTuple because one is
+    made per leg per tick, and that is several times cheaper than a frozen dataclass)."""
 
     # +1 / -1 while crossing the blind arc open loop (the direction it entered), 0 when closed loop.
     recovering: int = 0

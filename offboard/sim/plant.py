@@ -10,12 +10,14 @@ mirror * leg + zero_offset``): angle, speed, drive torque, winding and supply cu
 power, plus the supply voltage, simulation time and body pose. ``metrics`` scores what has been
 run since ``start_scoring`` (``offboard.sim.scoring``).
 
-Energy follows ``shared.xl320_motor``: at both ends of each ``advance`` the drive torque
-``drive_torque(u, omega, V)`` (the actuator's force, exactly) gives the supply power
-``supply_power + idle_power`` per servo, the mechanical power ``max(0, tau omega)`` and the signed
-``tau omega``; each is integrated by the trapezoid rule over the hold, during which ``u`` is
-constant, so with ``dt_s`` = 5 ms the error against sampling every 1 ms step is well under 1 %
-(docs/simulation.md gives the measured figure).
+Energy follows ``shared.xl320_motor`` (``servo_group_powers``, the batched form of
+``drive_torque`` + ``supply_power`` + ``idle_power``): over each ``advance`` the ratio ``u`` is
+constant, and the powers (supply power per servo, never negative, plus idle draw; mechanical
+``max(0, tau omega)``; the signed ``tau omega``) are evaluated at the hold's mean servo speed
+(midpoint rule). The drive torque there is exactly the MuJoCo actuator's force. With ``dt_s`` =
+5 ms the energy differs from sampling every 1 ms physics step by well under 1 % (a test pins this).
+
+Read-outs reflect the state after the last ``advance`` (or ``reset``).
 """
 
 from __future__ import annotations
@@ -73,12 +75,16 @@ class RobotPlant:
         hips = [m.joint(f"hip_{leg.number}") for leg in LEGS]
         self._hip_qpos = np.array([j.qposadr[0] for j in hips])
         self._hip_dof = np.array([j.dofadr[0] for j in hips])
+        self._hip_qpos_list = [int(i) for i in self._hip_qpos]
+        self._hip_dof_list = [int(i) for i in self._hip_dof]
+        self._steps_cache: dict[float, int] = {}
         self._actuators = [m.actuator(f"servo_{leg.number}").id for leg in LEGS]
         self._base = m.body("base").id
         self._mirror = MIRROR_SIGNS
         self._bias_on = float(m.actuator_biasprm[self._actuators[0], 2])
         self._home = m.key("home").id
         self._supply_v = float(supply_voltage_v)
+        self._timestep = float(m.opt.timestep)
         self._set_gain()
         self.reset()
 
@@ -90,10 +96,11 @@ class RobotPlant:
         mujoco.mj_forward(self.model, self.data)
         self._ratios = [0.0] * N_LEGS
         self._torque_on = [True] * N_LEGS
+        self._all_on = True
         self.data.ctrl[:] = 0.0
         for a in self._actuators:
             self.model.actuator_biasprm[a, 2] = self._bias_on
-        self._speeds = self._read_speeds()
+        self._refresh()
         self._unchecked_steps = 0
         self.start_scoring()
 
@@ -105,6 +112,7 @@ class RobotPlant:
         self.mechanical_energy_j = 0.0
         self.signed_energy_j = 0.0
         self.max_tilt_rad = scoring.tilt_rad(self._initial_rot, self.up)
+        self._cos_max_tilt = math.cos(self.max_tilt_rad)
 
     @property
     def timestep_s(self) -> float:
@@ -144,35 +152,47 @@ class RobotPlant:
         keep their last command) for ``dt_s`` seconds, a whole number of physics steps. Ratios are
         clamped to [-1, 1]; a servo with torque disabled free-wheels (no drive, no back-EMF braking).
         """
-        steps = self._steps_of(dt_s)
+        steps = self._steps_cache.get(dt_s) or self._steps_of(dt_s)
         if ratios_by_leg is not None:
             self._ratios = self._merge(ratios_by_leg, self._ratios, "ratio", _ratio_value)
         if torque_enabled is not None:
-            old = list(self._torque_on)
+            old = self._torque_on
             self._torque_on = self._merge(torque_enabled, self._torque_on, "torque_enabled", bool)
             if old != self._torque_on:
                 for a, on in zip(self._actuators, self._torque_on):
                     self.model.actuator_biasprm[a, 2] = self._bias_on if on else 0.0
-        u = [r if on else 0.0 for r, on in zip(self._ratios, self._torque_on)]
-        self.data.ctrl[:] = u
+                self._all_on = all(self._torque_on)
         on = self._torque_on
-        p0 = self._powers(u, self._speeds, on)
-        mujoco.mj_step(self.model, self.data, nstep=steps)
+        u = self._ratios if self._all_on else [r if e else 0.0 for r, e in zip(self._ratios, on)]
+        data = self.data
+        data.ctrl[:] = u
+        w0 = self._speeds
+        mujoco.mj_step(self.model, data, nstep=steps)
         self._unchecked_steps += steps
         if self._unchecked_steps >= WARNING_CHECK_STEPS:
             self.check_stable()
-        self._speeds = self._read_speeds()
-        p1 = self._powers(u, self._speeds, on)
-        dt = steps * self.timestep_s
-        self.electrical_energy_j += 0.5 * dt * (p0[0] + p1[0])
-        self.mechanical_energy_j += 0.5 * dt * (p0[1] + p1[1])
-        self.signed_energy_j += 0.5 * dt * (p0[2] + p1[2])
-        xm = self.data.xmat[self._base]
-        up = self.up
-        c = xm[2] * up[0] + xm[5] * up[1] + xm[8] * up[2]
-        tilt = math.acos(max(-1.0, min(1.0, float(c))))
-        if tilt > self.max_tilt_rad:
-            self.max_tilt_rad = tilt
+        q = self._qpos = data.qpos.tolist()
+        qvel = data.qvel.tolist()
+        w1 = self._speeds = [s * qvel[i] for s, i in zip(self._mirror, self._hip_dof_list)]
+        # Midpoint rule over the hold (u is constant during it): one evaluation of the shared model.
+        electrical, mechanical, signed = servo_group_powers(u, [0.5 * (a + b) for a, b in zip(w0, w1)],
+                                                            self._supply_v, on, self.motor)
+        dt = steps * self._timestep
+        self.electrical_energy_j += electrical * dt
+        self.mechanical_energy_j += mechanical * dt
+        self.signed_energy_j += signed * dt
+        w, x, y, z = q[3], q[4], q[5], q[6]
+        ux, uy, uz = self.up
+        c = 2.0 * (x * z + w * y) * ux + 2.0 * (y * z - w * x) * uy + (1.0 - 2.0 * (x * x + y * y)) * uz
+        if c < self._cos_max_tilt:
+            self._cos_max_tilt = c
+            self.max_tilt_rad = math.acos(max(-1.0, c))
+
+    def _refresh(self) -> None:
+        """Cache the state the read-outs use (valid until the next ``advance`` or ``reset``)."""
+        self._qpos = self.data.qpos.tolist()
+        qvel = self.data.qvel.tolist()
+        self._speeds = [s * qvel[i] for s, i in zip(self._mirror, self._hip_dof_list)]
 
     def _steps_of(self, dt_s: float) -> int:
         h = self.timestep_s
@@ -181,10 +201,20 @@ class RobotPlant:
         steps = int(round(dt_s / h))
         if steps < 1 or abs(steps * h - dt_s) > 1e-6 * h + 1e-12:
             raise PlantError(f"dt_s = {dt_s!r} s is not a whole number of {h:g} s physics steps")
+        if len(self._steps_cache) < 64:
+            self._steps_cache[dt_s] = steps
         return steps
 
     @staticmethod
     def _merge(values, current: list, what: str, convert) -> list:
+        if type(values) is list and len(values) == N_LEGS and convert is _ratio_value:
+            # The hot path (a controller's six floats): clamp in place of per-item conversion.
+            out = []
+            for r in values:
+                if type(r) is not float or r != r:
+                    return [convert(v) for v in values]  # the slow path raises the clear error
+                out.append(-1.0 if r < -1.0 else 1.0 if r > 1.0 else r)
+            return out
         out = list(current)
         if isinstance(values, Mapping):
             for leg, v in values.items():
@@ -207,22 +237,16 @@ class RobotPlant:
                 raise SimulationError(f"MuJoCo reported {mujoco.mjtWarning(code).name} at t = "
                                       f"{self.data.time:.3f} s: the simulation became unstable")
 
-    def _read_speeds(self) -> list[float]:
-        return [s * v for s, v in zip(self._mirror, self.data.qvel[self._hip_dof].tolist())]
-
-    def _powers(self, u: list[float], speeds: list[float], on: list[bool]) -> tuple[float, float, float]:
-        return servo_group_powers(u, speeds, self._supply_v, on, self.motor)
-
     # Read-outs (servo frame, leg order 1..6)
 
     def servo_angles_rad(self) -> list[float]:
         """True servo-frame angles in [0, 2 pi) (what the position sensor would see, before quantising)."""
-        q = self.data.qpos[self._hip_qpos].tolist()
-        return [(s * a + z) % TWO_PI for s, a, z in zip(self._mirror, q, self.zero_offsets_rad)]
+        q = self._qpos
+        return [(s * q[i] + z) % TWO_PI for s, i, z in zip(self._mirror, self._hip_qpos_list, self.zero_offsets_rad)]
 
     def leg_angles_rad(self) -> list[float]:
         """Unwrapped leg-frame angles (the hip joints' positions)."""
-        return self.data.qpos[self._hip_qpos].tolist()
+        return [self._qpos[i] for i in self._hip_qpos_list]
 
     def servo_speeds_rad_s(self) -> list[float]:
         return list(self._speeds)
@@ -256,7 +280,7 @@ class RobotPlant:
 
     def body_pose(self) -> tuple[tuple[float, float, float], tuple[float, float, float, float]]:
         """Base position (m) and orientation quaternion (w, x, y, z) in the world."""
-        q = self.data.qpos[:7].tolist()
+        q = self._qpos
         return (q[0], q[1], q[2]), (q[3], q[4], q[5], q[6])
 
     def body_pose_matrix(self) -> tuple[list[float], list[list[float]]]:

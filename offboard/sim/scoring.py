@@ -16,7 +16,10 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
-POWER_MODELS = ("electrical", "mechanical")
+from offboard.sim.names import POWER_MODELS
+
+__all__ = ["POWER_MODELS", "FALL_TILT_DEG", "ScoringError", "check_power_model", "relative_pose", "heading_change_rad",
+           "tilt_rad", "score"]
 #: Tilt (from the terrain's up) past which a robot has fallen: it cannot right itself from there.
 FALL_TILT_DEG = 60.0
 

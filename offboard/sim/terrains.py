@@ -22,10 +22,9 @@ from typing import Any
 import numpy as np
 
 from offboard.sim import materials
+from offboard.sim.names import TERRAINS
 
 TERRAIN_DIR = Path(__file__).with_name("terrains")
-#: The terrain names, in the issue's order.
-TERRAINS = ("flat", "rough", "stairs", "ramp")
 KINDS = ("plane", "heightfield", "stairs", "ramp")
 HFIELD_NAME = "terrain_hfield"
 

@@ -19,18 +19,18 @@ from collections.abc import Callable, Mapping
 from typing import Any
 
 from firmware_py.xl320.units import raw_to_servo_angle, servo_angle_to_raw
-from offboard.sim import scoring, terrains
+from offboard.sim import materials, names, scoring, terrains
 from offboard.sim.plant import PlantError, RobotPlant, SimulationError
 from shared.gait_tick import GaitController, default_mounts
 from shared.leg_control import DEFAULT_GAINS, Gains
 from shared.schema import Design, design_from_dict
 
-TERRAINS = terrains.TERRAINS
-POWER_MODELS = scoring.POWER_MODELS
+TERRAINS = names.TERRAINS
+POWER_MODELS = names.POWER_MODELS
 SETTLE_S = 0.5
 MAX_DURATION_S = 600.0
 
-__all__ = ["TERRAINS", "POWER_MODELS", "TrialError", "SimulationError", "evaluate", "run_trial", "sensor_readings"]
+__all__ = ["TERRAINS", "POWER_MODELS", "TrialError", "SimulationError", "Walk", "evaluate", "run_trial", "sensor_readings"]
 
 
 class TrialError(ValueError):
@@ -39,7 +39,8 @@ class TrialError(ValueError):
 
 def sensor_readings(servo_angles_rad: list[float]) -> list[float | None]:
     """What the six XL-320 position sensors report: quantised, None inside the blind arc."""
-    return [raw_to_servo_angle(servo_angle_to_raw(a)) for a in servo_angles_rad]
+    to_raw, to_angle = servo_angle_to_raw, raw_to_servo_angle
+    return [to_angle(to_raw(a)) for a in servo_angles_rad]
 
 
 def _check(design: Any, terrain: str, duration_s: float, power_model: str) -> Design:
@@ -57,30 +58,54 @@ def _check(design: Any, terrain: str, duration_s: float, power_model: str) -> De
     return design
 
 
+class Walk:
+    """The trial's loop one tick at a time (for viewers and renderers): ``settle()`` then ``tick()``."""
+
+    def __init__(self, design: Design, terrain: str = "flat", seed: int = 0, gains: Gains = DEFAULT_GAINS,
+                 n_links: int = materials.LINKS_PER_WHEG) -> None:
+        self.plant = RobotPlant(design, terrain, seed, n_links=n_links)
+        self.controller = GaitController(design.gait, default_mounts(self.plant.zero_offsets_rad), gains)
+        self.tick_s = self.controller.tick_s
+        self.t_s = 0.0
+        self._k = 0
+
+    def settle(self, settle_s: float = SETTLE_S) -> None:
+        """Hold the start pose (stand gain) for ``settle_s``, then start scoring from there."""
+        plant, controller = self.plant, self.controller
+        for _ in range(int(round(settle_s / self.tick_s))):
+            plant.advance(self.tick_s, controller.hold(sensor_readings(plant.servo_angles_rad())))
+        plant.start_scoring()
+        self._k = 0
+        self.t_s = 0.0
+
+    def tick(self) -> float:
+        """One control tick of walking; returns the clock time reached."""
+        plant = self.plant
+        try:
+            plant.advance(self.tick_s, self.controller.tick(self.t_s, sensor_readings(plant.servo_angles_rad())))
+        except PlantError as exc:  # the controller produced something the plant refuses: a bug
+            raise SimulationError(f"controller output rejected by the plant: {exc}") from exc
+        self._k += 1
+        self.t_s = self._k * self.tick_s
+        return self.t_s
+
+
 def run_trial(design: Design, terrain: str = "flat", duration_s: float = 10.0, seed: int = 0,
               power_model: str = "electrical", gains: Gains = DEFAULT_GAINS,
               on_tick: Callable[[RobotPlant, float], None] | None = None,
-              settle_s: float = SETTLE_S) -> tuple[dict, RobotPlant]:
+              settle_s: float = SETTLE_S, n_links: int = materials.LINKS_PER_WHEG) -> tuple[dict, RobotPlant]:
     """Run one trial; returns (metrics, the plant at the end). ``on_tick(plant, t_s)`` is called
     after every control tick of the walk (``t_s`` = clock time), e.g. to grab video frames."""
     design = _check(design, terrain, duration_s, power_model)
-    plant = RobotPlant(design, terrain, seed)
-    controller = GaitController(design.gait, default_mounts(plant.zero_offsets_rad), gains)
-    tick_s = controller.tick_s
-    try:
-        for _ in range(int(round(settle_s / tick_s))):
-            plant.advance(tick_s, controller.hold(sensor_readings(plant.servo_angles_rad())))
-        plant.start_scoring()
-        for k in range(max(1, int(round(duration_s / tick_s)))):
-            t_s = k * tick_s
-            plant.advance(tick_s, controller.tick(t_s, sensor_readings(plant.servo_angles_rad())))
-            if on_tick is not None:
-                on_tick(plant, t_s + tick_s)
-    except PlantError as exc:  # the controller produced something the plant refuses: a bug, not a user error
-        raise SimulationError(f"controller output rejected by the plant: {exc}") from exc
-    metrics = plant.metrics(power_model)
+    walk = Walk(design, terrain, seed, gains, n_links)
+    walk.settle(settle_s)
+    for _ in range(max(1, int(round(duration_s / walk.tick_s)))):
+        t_s = walk.tick()
+        if on_tick is not None:
+            on_tick(walk.plant, t_s)
+    metrics = walk.plant.metrics(power_model)
     metrics.update({"terrain": terrain, "seed": int(seed)})
-    return metrics, plant
+    return metrics, walk.plant
 
 
 def evaluate(design: Design, terrain: str = "flat", duration_s: float = 10.0, seed: int = 0,

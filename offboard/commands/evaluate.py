@@ -1,0 +1,48 @@
+"""``rhex-codesign evaluate``: one simulated trial of a design, printed as one JSON object of metrics."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+
+from offboard.sim.names import POWER_MODELS, TERRAINS
+from shared.cli import CliError, positive_float
+from shared.design_io import read_design_arg
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "evaluate", help="simulate one trial of a design and print its metrics as JSON",
+        description="Simulate the design in MuJoCo (its whegs, the XL-320 motors, the robot's own controller) "
+                    "for one trial on a terrain and print the metrics as one JSON object, keyed with units "
+                    "(distance_m, speed_mps, mean_power_w, energy_j, efficiency_m_per_j, fell, ...).")
+    p.add_argument("design", help="design JSON file with a morphology section ('-' reads standard input)")
+    p.add_argument("--terrain", choices=TERRAINS, default="flat", help="terrain (default: flat)")
+    p.add_argument("--duration", type=positive_float, default=10.0, metavar="S",
+                   help="walking time scored, seconds (default: 10)")
+    p.add_argument("--power-model", choices=POWER_MODELS, default="electrical",
+                   help="what mean_power_w, energy_j and efficiency_m_per_j use (default: electrical)")
+    p.add_argument("--seed", type=int, default=0, help="terrain seed (rough); same seed, same metrics (default: 0)")
+    p.add_argument("--indent", type=int, default=None, help="pretty-print the JSON with this indent")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from offboard.sim.plant import SimulationError
+    from offboard.sim.trial import MAX_DURATION_S, evaluate
+
+    if args.duration > MAX_DURATION_S:
+        raise CliError(f"--duration {args.duration:g} s is longer than the {MAX_DURATION_S:g} s a trial may run")
+    design = read_design_arg(args.design, require_morphology=True)
+    try:
+        metrics = evaluate(design, args.terrain, args.duration, args.seed, args.power_model)
+    except SimulationError as exc:
+        raise CliError(f"the simulation of this design became unstable: {exc}", exit_code=1) from exc
+    print(json.dumps(_finite(metrics), indent=args.indent, allow_nan=False))
+    return 0
+
+
+def _finite(metrics: dict) -> dict:
+    # Strict JSON has no NaN or infinity; a metric that is not finite is reported as null.
+    return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in metrics.items()}
