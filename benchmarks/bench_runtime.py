@@ -11,7 +11,9 @@ time at 1 Mbps plus the servos' return delay), ``rhex-robot run --start-mode wal
   hand-over to the loop, ack) over a link paced at 115200 baud (a relay between two ptys delays
   each direction by 10 bits per byte, as a UART would), beside the wire time alone of the
   request and reply, and the same exchange over the unpaced pty;
-- overruns the loop counted while the pushes ran.
+- overruns the loop counted while the pushes ran;
+- how closely the simulated legs followed the nominal gait (telemetry of the bus against the
+  runtime's clock): median, p95 and worst leg-angle error over the measured seconds.
 
 Usage: ``python benchmarks/bench_runtime.py [--seconds 10] [--pushes 20] [--rate 200]``.
 The machine is shared and noisy: compare the figures of one run with each other.
@@ -133,6 +135,20 @@ def _push_round_trips(path: str, pushes: int) -> tuple[list[float], int, int]:
     return times, request, reply
 
 
+def _tracking_errors(telemetry: Path, s0: dict, s1: dict) -> list[float]:
+    from hil.suite.legs import tracking_errors_deg
+
+    samples = []
+    for line in telemetry.read_text().splitlines():
+        try:
+            sample = json.loads(line)
+        except ValueError:
+            continue
+        if s0["clock_s"] <= sample["mono_s"] <= s1["clock_s"]:
+            samples.append(sample)
+    return tracking_errors_deg(s1, samples)
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seconds", type=float, default=10.0, help="measured walking time (default 10)")
@@ -142,7 +158,9 @@ def main() -> int:
 
     work = Path(tempfile.mkdtemp(prefix="bench-runtime-"))
     log = open(work / "log.txt", "ab")  # noqa: SIM115 - closed at the end
-    bus, bus_path = _start([sys.executable, "-m", "hil.cli", "bus", "--pty", "--realtime"], "BUS", log)
+    telemetry = work / "telemetry.jsonl"
+    bus, bus_path = _start([sys.executable, "-m", "hil.cli", "bus", "--pty", "--realtime", "--telemetry",
+                            str(telemetry)], "BUS", log)
     robot, link = _start([sys.executable, "-m", "firmware_py.cli", "run", "--bus", bus_path, "--link", "pty",
                           "--start-mode", "walk", "--rate", str(args.rate), "--state-dir", str(work / "state")],
                          "LINK", log)
@@ -171,6 +189,10 @@ def main() -> int:
         print(f"  CPU per tick        loop thread {loop['cpu_per_tick_ms']:.3f} ms; whole process "
               f"{(cpu1 - cpu0) / ticks * 1e3:.3f} ms ({(cpu1 - cpu0) / args.seconds * 100:.1f} % of one core)")
         print(f"  bus errors          {loop['bus_errors'] - s0['loop']['bus_errors']}")
+        errors = _tracking_errors(telemetry, s0, s1)
+        print(f"  leg tracking error  median {errors[len(errors) // 2]:.2f} deg   p95 "
+              f"{errors[int(0.95 * len(errors))]:.2f} deg   worst {errors[-1]:.2f} deg "
+              f"({len(errors) // 6} telemetry samples x 6 legs; the blind-arc crossing is open loop)")
 
         with LinkClient(open_transport(link), timeout_s=5.0) as client:
             before = client.status()["loop"]
