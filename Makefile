@@ -23,9 +23,12 @@ endif
 	$(BIN)/python -m pip install --quiet -c constraints.txt -e ".[all]"
 	touch $(STAMP)
 
+# A short co-design run on flat with the built-in defaults (BO, efficiency, one worker per core);
+# a second `make demo` starts afresh. It ends by printing where the outputs are.
+DEMO_TRIALS ?= 20
 demo: $(STAMP)
-	$(BIN)/rhex-codesign nominal > $(VENV)/nominal.json
-	$(BIN)/rhex-robot preview $(VENV)/nominal.json --seconds 2 --rate 10
+	rm -rf $(DEMO_OUT)
+	MUJOCO_GL=$${MUJOCO_GL:-egl} $(BIN)/rhex-codesign optimize --terrain flat --trials $(DEMO_TRIALS) --out $(DEMO_OUT)
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

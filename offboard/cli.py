@@ -10,6 +10,8 @@ from shared import cli
 COMMANDS = (
     "offboard.commands.design",
     "offboard.commands.link",
+    "offboard.commands.optimize",
+    "offboard.commands.export",
     "offboard.commands.evaluate",
     "offboard.commands.view",
 )

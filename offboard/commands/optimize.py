@@ -1,0 +1,144 @@
+"""``rhex-codesign optimize``: co-design a MiniRHex for a terrain (BoTorch, or a baseline).
+
+Exit status: 0 when the run finished and wrote its outputs; 2 for a mistake (bad option, a folder
+that already holds a run, a resume that contradicts the run's settings, an unreachable scheduler);
+1 when every trial failed (the log and report say why). Ctrl-C stops after the running trials'
+results are logged; ``--resume`` continues.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from shared.cli import CliError, positive_float, positive_int
+
+OBJECTIVE_NAMES = ("efficiency", "speed", "pareto")
+METHOD_NAMES = ("bo", "random", "cmaes")
+POWER_MODEL_NAMES = ("electrical", "mechanical")
+
+
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"{text!r} must be >= 0")
+    return value
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "optimize", help="search the 7 design parameters for a terrain (BoTorch BO, random or CMA-ES)",
+        description="Search the seven design parameters (four of the gait, three of the whegs) with simulated "
+                    "trials. Writes best.json (a design file), trials.jsonl, report.md, convergence.png "
+                    "(pareto.png for --objective pareto), the best design's MJCF scene and printable whegs into "
+                    "--out. Defaults: flat terrain, efficiency, 100 trials, BO, one worker per core.")
+    p.add_argument("--terrain", default=None, help="terrain to walk on (default flat; see rhex-codesign evaluate)")
+    p.add_argument("--objective", choices=OBJECTIVE_NAMES, default=None,
+                   help="efficiency (m/J), speed (m/s), or pareto: both (default efficiency)")
+    p.add_argument("--trials", type=positive_int, default=None, help="trial budget (default 100)")
+    p.add_argument("--seed", type=_seed, default=None, help="seed of the optimiser and the terrain (default 0)")
+    p.add_argument("--out", default=None, metavar="DIR",
+                   help="output folder (default runs/METHOD-OBJECTIVE-TERRAIN-seedSEED)")
+    p.add_argument("--method", choices=METHOD_NAMES, default=None,
+                   help="bo (default), random (Sobol) or cmaes; the baselines use the same budget and simulator")
+    p.add_argument("--workers", type=positive_int, default=None,
+                   help="trials run at once (default: one per core locally, every thread of a Dask cluster)")
+    p.add_argument("--scheduler", default=None, metavar="ADDR",
+                   help="run trials on a Dask cluster, e.g. tcp://HOST:8786 (workers need this package installed)")
+    p.add_argument("--resume", nargs="?", const=True, default=False, metavar="DIR",
+                   help="continue the run in DIR (or in --out): finished trials are kept, lost ones rerun; "
+                        "--trials may raise the budget")
+    p.add_argument("--duration", type=positive_float, default=None, metavar="S",
+                   help="simulated seconds per trial (default 10)")
+    p.add_argument("--power-model", choices=POWER_MODEL_NAMES, default=None,
+                   help="electrical (default: the XL-320 model's supply power) or mechanical")
+    p.add_argument("--evaluator", default=None, metavar="MODULE:FUNCTION",
+                   help="trial function (default offboard.sim.trial:evaluate); e.g. "
+                        "offboard.opt.synthetic:hartmann_trial for a fast dry run")
+    p.add_argument("--no-export", action="store_true", help="skip the MJCF scene and the STL whegs")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    p.set_defaults(func=run_optimize)
+
+
+def _out_dir(args: argparse.Namespace, method: str, objective: str, terrain: str, seed: int) -> Path:
+    if isinstance(args.resume, str):
+        if args.out and Path(args.out) != Path(args.resume):
+            raise CliError(f"--resume {args.resume} and --out {args.out} name different folders")
+        return Path(args.resume)
+    if args.out:
+        return Path(args.out)
+    if args.resume:
+        raise CliError("--resume needs the run's folder: --resume DIR or --out DIR --resume")
+    return Path("runs") / f"{method}-{objective}-{terrain}-seed{seed}"
+
+
+def run_optimize(args: argparse.Namespace) -> int:
+    from offboard.opt.errors import OptimiseError
+    from offboard.opt.study import StudyConfig, require_success, resume_config, run_study
+
+    given = {"terrain": args.terrain, "objective": args.objective, "method": args.method, "trials": args.trials,
+             "seed": args.seed, "duration_s": args.duration, "power_model": args.power_model,
+             "evaluator": args.evaluator}
+    try:
+        if args.resume:
+            out = _out_dir(args, "", "", "", 0)
+            config = resume_config(out, **given)
+        else:
+            config = StudyConfig(**{k: v for k, v in given.items() if v is not None})
+            out = _out_dir(args, config.method, config.objective, config.terrain, config.seed)
+    except OptimiseError as exc:
+        raise CliError(str(exc)) from exc
+    if not args.quiet:
+        print(f"rhex-codesign optimize: {config.method} for {config.objective} on {config.terrain}, "
+              f"{config.trials} trials, seed {config.seed} -> {out}", file=sys.stderr)
+    try:
+        result = run_study(config, out, resume=bool(args.resume), workers=args.workers, scheduler=args.scheduler,
+                           show_progress=not args.quiet, export=not args.no_export)
+    except KeyboardInterrupt:
+        print(f"\ninterrupted: finished trials are in {out / 'trials.jsonl'}; continue with "
+              f"rhex-codesign optimize --resume {out}", file=sys.stderr)
+        raise
+    except OptimiseError as exc:
+        raise CliError(str(exc)) from exc
+    _print_summary(result)
+    try:
+        require_success(result)
+    except OptimiseError as exc:
+        raise CliError(str(exc), exit_code=1) from exc
+    return 0
+
+
+def _print_summary(result) -> None:
+    config = result.config
+    objective = config.objective_spec
+    records = result.records
+    failed = sum(1 for r in records if not r.ok)
+    print(f"{len(records)} trials on {config.terrain} ({failed} failed) with {result.executor}")
+    if result.best is not None:
+        best = result.best
+        line = f"best: trial {best.index}, {objective.describe(best.objective)}"
+        nominal = result.nominal_metrics
+        if not objective.is_multi and nominal and isinstance(nominal.get(objective.metrics[0]), (int, float)):
+            value = nominal[objective.metrics[0]]
+            ratio = f", {best.objective[0] / value:.2f}x" if value else ""
+            line += f" (nominal {value:.4g} {objective.units[0]}{ratio})"
+        print(line)
+    labels = {"best": "the design: rhex-codesign validate / push it", "report": "the report (start here)",
+              "convergence": "convergence figure", "pareto": "speed-efficiency front",
+              "pareto_designs": "the front's designs", "trials": "every trial, one JSON line each",
+              "scene": "MJCF scene of the best design", "whegs": "printable whegs (STL, 3MF plate)",
+              "summary": "machine-readable summary"}
+    for key in labels:
+        path = result.outputs.get(key)
+        if path is None:
+            continue
+        try:
+            shown = path.relative_to(result.out_dir)
+        except ValueError:
+            shown = path
+        print(f"  {str(shown) + ('/' if path.is_dir() else ''):24s} {labels[key]}")
+    print(f"outputs in {result.out_dir}/ (open {result.out_dir / 'report.md'})")

@@ -1,0 +1,1 @@
+"""Exports of a design for the workshop: printable whegs (``whegs``)."""

@@ -1,0 +1,132 @@
+"""What the optimiser maximises, read from a trial's metrics, and what a failure is worth.
+
+- ``efficiency``: the paper's EOP, ``efficiency_m_per_j`` (distance over electrical energy);
+- ``speed``: the paper's SOP, ``speed_mps``;
+- ``pareto``: both at once, maximising the hypervolume of the speed-efficiency front.
+
+A fall or a flip is a real outcome of a design: its metrics are scored as measured (a robot that
+fell usually went nowhere, so it scores poorly on its own). Only a trial that raises, or whose
+objective metric is missing or not finite, is a failure. Failures stay in the log with their error;
+the model-based methods see them at the worst value observed so far (per objective), which steers
+the search away without inventing an outlier that would wreck the GP's output scaling.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+
+@dataclass(frozen=True)
+class Objective:
+    """One or two metrics to maximise; ``ref_point`` bounds the hypervolume (``pareto`` only)."""
+
+    name: str
+    metrics: tuple[str, ...]
+    labels: tuple[str, ...]
+    units: tuple[str, ...]
+    ref_point: tuple[float, ...] = ()
+
+    @property
+    def is_multi(self) -> bool:
+        return len(self.metrics) > 1
+
+    def values(self, metrics: Mapping[str, Any] | None) -> tuple[float, ...]:
+        """The objective values of a metrics dict; raises ``ValueError`` naming a missing/non-finite one."""
+        if metrics is None:
+            raise ValueError("no metrics")
+        out = []
+        for key in self.metrics:
+            if key not in metrics:
+                raise ValueError(f"metric {key!r} missing from the evaluator's result")
+            value = metrics[key]
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ValueError(f"metric {key!r} is not a number (got {value!r})")
+            if not math.isfinite(value):
+                raise ValueError(f"metric {key!r} is not finite (got {value!r})")
+            out.append(float(value))
+        return tuple(out)
+
+    def describe(self, values: Sequence[float] | None) -> str:
+        if values is None:
+            return "-"
+        return ", ".join(f"{label} {v:.4g} {unit}".rstrip() for label, v, unit in zip(self.labels, values, self.units))
+
+
+#: The front is measured from the origin: a design that does not move forward is worth nothing.
+PARETO_REF_POINT = (0.0, 0.0)
+
+OBJECTIVES: dict[str, Objective] = {
+    "efficiency": Objective("efficiency", ("efficiency_m_per_j",), ("efficiency",), ("m/J",)),
+    "speed": Objective("speed", ("speed_mps",), ("speed",), ("m/s",)),
+    "pareto": Objective("pareto", ("speed_mps", "efficiency_m_per_j"), ("speed", "efficiency"),
+                        ("m/s", "m/J"), PARETO_REF_POINT),
+}
+
+
+def get_objective(name: str) -> Objective:
+    try:
+        return OBJECTIVES[name]
+    except KeyError:
+        raise ValueError(f"unknown objective {name!r}; choose one of {', '.join(OBJECTIVES)}") from None
+
+
+def impute_failures(values: Sequence[Sequence[float] | None]) -> list[tuple[float, ...] | None]:
+    """Replace each failure (None) by the worst finite value observed, per objective.
+
+    Returns None entries only while nothing has succeeded yet (callers then leave them out).
+    """
+    finite = [v for v in values if v is not None]
+    if not finite:
+        return [None for _ in values]
+    worst = tuple(min(col) for col in zip(*finite))
+    return [tuple(v) if v is not None else worst for v in values]
+
+
+def dominates(a: Sequence[float], b: Sequence[float]) -> bool:
+    """``a`` is at least as good as ``b`` everywhere and better somewhere (maximising)."""
+    return all(x >= y for x, y in zip(a, b)) and any(x > y for x, y in zip(a, b))
+
+
+def pareto_indices(points: Sequence[Sequence[float]]) -> list[int]:
+    """Indices of the non-dominated points (first of exact duplicates kept), in input order."""
+    keep = []
+    for i, p in enumerate(points):
+        if any(dominates(q, p) for j, q in enumerate(points) if j != i):
+            continue
+        if any(tuple(points[k]) == tuple(p) for k in keep):
+            continue
+        keep.append(i)
+    return keep
+
+
+def hypervolume_2d(points: Sequence[Sequence[float]], ref: Sequence[float]) -> float:
+    """Area dominated by ``points`` and bounded below by ``ref`` (both objectives maximised)."""
+    pts = sorted((p for p in points if p[0] > ref[0] and p[1] > ref[1]), key=lambda p: (-p[0], -p[1]))
+    area, best_y = 0.0, ref[1]
+    for x, y in pts:
+        if y > best_y:
+            area += (x - ref[0]) * (y - best_y)
+            best_y = y
+    return area
+
+
+def knee_index(points: Sequence[Sequence[float]]) -> int:
+    """Index (into ``points``) of the front's knee: closest to the utopia point after scaling each
+    objective to [0, 1] over the front. ``points`` must be non-empty."""
+    if not points:
+        raise ValueError("no points")
+    front = pareto_indices(points)
+    lows = [min(points[i][k] for i in front) for k in range(len(points[0]))]
+    highs = [max(points[i][k] for i in front) for k in range(len(points[0]))]
+
+    def distance(i: int) -> float:
+        total = 0.0
+        for k, (lo, hi) in enumerate(zip(lows, highs)):
+            scaled = (points[i][k] - lo) / (hi - lo) if hi > lo else 1.0
+            total += (1.0 - scaled) ** 2
+        return total
+
+    return min(front, key=lambda i: (distance(i), i))

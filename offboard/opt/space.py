@@ -1,0 +1,167 @@
+"""The search space: the seven design parameters mapped to the unit cube, with the slow-arc constraint.
+
+Coordinate ``i`` of a unit vector ``u`` is parameter ``PARAMETERS[i]`` scaled linearly from its
+bounds to [0, 1]. Every box corner is a valid parameter set except for one coupling: the slow arc
+``slow_end_deg - slow_start_deg`` must lie in [MIN_SWEEP_DEG, MAX_SWEEP_DEG]. In unit coordinates
+that is a pair of linear inequalities (``linear_constraints``). BO optimises its acquisition on a
+box that ``from_box`` maps onto exactly the feasible set (so plain L-BFGS-B stays feasible); Sobol
+and CMA-ES points that break the constraint are rejected and redrawn; ``repair`` is the last
+resort. So no trial is ever spent on a design ``shared.schema`` would refuse.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping, Sequence
+from typing import Any
+
+from shared.schema import MAX_SWEEP_DEG, MIN_SWEEP_DEG, PARAMETERS, Design, design_from_vector
+
+DIM = len(PARAMETERS)
+NAMES = tuple(p.key for p in PARAMETERS)
+LOWER = tuple(p.lower for p in PARAMETERS)
+UPPER = tuple(p.upper for p in PARAMETERS)
+START = next(i for i, p in enumerate(PARAMETERS) if p.name == "slow_start_deg")
+END = next(i for i, p in enumerate(PARAMETERS) if p.name == "slow_end_deg")
+
+#: Margin (deg) kept inside the sweep limits, so float rounding on the way to degrees never
+#: lands a point just outside them.
+SWEEP_MARGIN_DEG = 1e-6
+
+
+def _span(i: int) -> float:
+    return UPPER[i] - LOWER[i]
+
+
+def unit_to_values(u: Sequence[float]) -> tuple[float, ...]:
+    """Parameter values (file units) of a unit vector; coordinates are clipped to [0, 1]."""
+    if len(u) != DIM:
+        raise ValueError(f"expected {DIM} unit coordinates, got {len(u)}")
+    return tuple(lo + min(1.0, max(0.0, float(x))) * (hi - lo) for x, lo, hi in zip(u, LOWER, UPPER))
+
+
+def values_to_unit(values: Sequence[float]) -> tuple[float, ...]:
+    if len(values) != DIM:
+        raise ValueError(f"expected {DIM} parameter values, got {len(values)}")
+    return tuple((float(v) - lo) / (hi - lo) for v, lo, hi in zip(values, LOWER, UPPER))
+
+
+def design_to_unit(design: Design) -> tuple[float, ...]:
+    return values_to_unit(design.vector())
+
+
+def unit_to_design(u: Sequence[float], meta: Mapping[str, Any] | None = None) -> Design:
+    """The design at a unit vector; raises ``DesignError`` if it breaks the slow-arc constraint."""
+    return design_from_vector(unit_to_values(u), meta)
+
+
+def sweep_deg(u: Sequence[float]) -> float:
+    values = unit_to_values(u)
+    return values[END] - values[START]
+
+
+def is_feasible(u: Sequence[float]) -> bool:
+    """True if every coordinate is in [0, 1] and the slow arc is within its limits."""
+    if len(u) != DIM or not all(0.0 <= float(x) <= 1.0 for x in u):
+        return False
+    return MIN_SWEEP_DEG <= sweep_deg(u) <= MAX_SWEEP_DEG
+
+
+def linear_constraints(margin_deg: float = SWEEP_MARGIN_DEG) -> list[tuple[tuple[int, int], tuple[float, float], float]]:
+    """The slow-arc limits as ``(indices, coefficients, rhs)``, meaning ``sum(c * u[i]) >= rhs``.
+
+    This is BoTorch's ``inequality_constraints`` format (convert the parts to tensors).
+    """
+    offset = LOWER[END] - LOWER[START]  # the sweep at u_start = u_end = 0
+    s_start, s_end = _span(START), _span(END)
+    # sweep = offset + s_end u_end - s_start u_start
+    at_least_min = ((END, START), (s_end, -s_start), MIN_SWEEP_DEG + margin_deg - offset)
+    at_most_max = ((START, END), (s_start, -s_end), offset - MAX_SWEEP_DEG + margin_deg)
+    return [at_least_min, at_most_max]
+
+
+def end_band(u_start: float, margin_deg: float = SWEEP_MARGIN_DEG) -> tuple[float, float]:
+    """The feasible unit range of ``slow_end_deg`` for a given unit ``slow_start_deg``.
+
+    It is never empty for the bounds in ``shared.schema`` (a test checks both ends).
+    """
+    start = LOWER[START] + u_start * _span(START)
+    lo = (start + MIN_SWEEP_DEG + margin_deg - LOWER[END]) / _span(END)
+    hi = (start + MAX_SWEEP_DEG - margin_deg - LOWER[END]) / _span(END)
+    return max(0.0, lo), min(1.0, hi)
+
+
+def from_box(v: Sequence[float]) -> tuple[float, ...]:
+    """Map the unit box onto the feasible set: ``slow_end`` is placed inside its band for the given
+    ``slow_start`` (``end_band``), the other coordinates pass through. Every box point is feasible,
+    so an optimiser with only box bounds (L-BFGS-B) never leaves the feasible set."""
+    u = [min(1.0, max(0.0, float(x))) for x in v]
+    lo, hi = end_band(u[START])
+    u[END] = lo + u[END] * (hi - lo)
+    return tuple(u)
+
+
+def to_box(u: Sequence[float]) -> tuple[float, ...]:
+    """Inverse of ``from_box`` for a feasible point."""
+    v = [float(x) for x in u]
+    lo, hi = end_band(v[START])
+    v[END] = min(1.0, max(0.0, (v[END] - lo) / (hi - lo))) if hi > lo else 0.0
+    return tuple(v)
+
+
+def repair(u: Sequence[float]) -> tuple[float, ...]:
+    """The nearest-by-construction feasible point: clip to the cube, then widen or narrow the slow
+    arc symmetrically about its centre (shifting the other end where one end meets its bound)."""
+    x = [min(1.0, max(0.0, float(v))) for v in u]
+    values = list(unit_to_values(x))
+    start, end = values[START], values[END]
+    lo_s, hi_s, lo_e, hi_e = LOWER[START], UPPER[START], LOWER[END], UPPER[END]
+    low, high = MIN_SWEEP_DEG + 2 * SWEEP_MARGIN_DEG, MAX_SWEEP_DEG - 2 * SWEEP_MARGIN_DEG
+    sweep = end - start
+    if sweep < low:
+        need = low - sweep
+        up = min(need / 2, hi_e - end)
+        end += up
+        start = max(lo_s, start - (need - up))
+        end = max(end, start + low)
+    elif sweep > high:
+        excess = sweep - high
+        up = min(excess / 2, hi_s - start)
+        start += up
+        end = max(lo_e, end - (excess - up))
+        end = min(end, start + high)
+    x[START] = (start - lo_s) / (hi_s - lo_s)
+    x[END] = (end - lo_e) / (hi_e - lo_e)
+    x = [min(1.0, max(0.0, v)) for v in x]
+    if not is_feasible(x):  # pragma: no cover - the bounds make this unreachable; guard the invariant
+        raise AssertionError(f"repair left an infeasible point {x}")
+    return tuple(x)
+
+
+class FeasibleSobol:
+    """A scrambled Sobol sequence in the unit cube with infeasible points skipped.
+
+    ``point(i)`` is the i-th feasible point: a pure function of (seed, i), so a resumed run and a
+    fresh run with the same seed draw the same initial designs, and BO's initial design equals
+    the first points of the ``random`` baseline.
+    """
+
+    BLOCK = 64
+
+    def __init__(self, seed: int) -> None:
+        from scipy.stats import qmc
+
+        self._engine = qmc.Sobol(d=DIM, scramble=True, seed=seed)
+        self._points: list[tuple[float, ...]] = []
+
+    def point(self, i: int) -> tuple[float, ...]:
+        if i < 0:
+            raise ValueError("Sobol index must be >= 0")
+        while len(self._points) <= i:
+            for row in self._engine.random(self.BLOCK):
+                p = tuple(float(v) for v in row)
+                if is_feasible(p):
+                    self._points.append(p)
+        return self._points[i]
+
+    def points(self, indices: Iterable[int]) -> list[tuple[float, ...]]:
+        return [self.point(i) for i in indices]

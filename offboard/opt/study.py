@@ -1,0 +1,334 @@
+"""A whole co-design run in one output folder: settings, trials, resume, and the outputs.
+
+The folder holds ``run.json`` (the settings that define the run), ``trials.jsonl`` (the log), and
+after the trials: ``best.json`` (a valid design file, with terrain, objective and the simulated
+metrics in ``meta``), ``nominal.json`` (the nominal robot's metrics on the same terrain and seed),
+``summary.json``, ``report.md``, ``convergence.png``, for ``pareto`` also ``pareto.png`` and
+``pareto/`` (the front's designs), the best design's MJCF scene in ``scene/`` and its printable
+whegs in ``whegs/``.
+
+Resuming checks that the settings agree with ``run.json`` (the budget may grow), rebuilds the
+proposer from the log and runs the missing trial slots. Every trial runs on the same terrain seed,
+so designs are compared on the same ground.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import os
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import asdict, dataclass, field, fields, replace
+from pathlib import Path
+from typing import IO, Any
+
+from shared.schema import Design, design_from_dict, nominal_design
+
+from .engine import EngineResult, run_trials
+from .errors import EvaluatorError, OptimiseError, ResumeError, StudyError
+from .executors import ExecutorHandle, open_executor
+from .methods import check_method, make_proposer
+from .objectives import Objective, get_objective, knee_index, pareto_indices
+from .progress import Progress
+from .runlog import RunLog, TrialRecord, _json_safe
+from .worker import run_trial
+
+RUN_SCHEMA = "rhex-optimize-run/1"
+RUN_FILE = "run.json"
+LOG_FILE = "trials.jsonl"
+DEFAULT_EVALUATOR = "offboard.sim.trial:evaluate"
+#: Settings that define a run: a resumed run must agree on all of them.
+IDENTITY = ("terrain", "objective", "method", "seed", "duration_s", "power_model", "evaluator", "n_init")
+
+
+@dataclass(frozen=True)
+class StudyConfig:
+    terrain: str = "flat"
+    objective: str = "efficiency"
+    method: str = "bo"
+    trials: int = 100
+    seed: int = 0
+    duration_s: float = 10.0
+    power_model: str = "electrical"
+    evaluator: str = DEFAULT_EVALUATOR
+    n_init: int | None = None
+
+    def __post_init__(self) -> None:
+        try:
+            check_method(self.method, get_objective(self.objective))
+        except ValueError as exc:
+            raise StudyError(str(exc)) from None
+        if not isinstance(self.trials, int) or self.trials < 1:
+            raise StudyError(f"trials must be a whole number >= 1 (got {self.trials!r})")
+        if not isinstance(self.seed, int) or self.seed < 0:
+            raise StudyError(f"seed must be a whole number >= 0 (got {self.seed!r})")
+        if not (isinstance(self.duration_s, (int, float)) and self.duration_s > 0):
+            raise StudyError(f"duration_s must be > 0 (got {self.duration_s!r})")
+
+    @property
+    def objective_spec(self) -> Objective:
+        return get_objective(self.objective)
+
+    def trial_kwargs(self) -> dict[str, Any]:
+        return {"terrain": self.terrain, "duration_s": self.duration_s, "seed": self.seed,
+                "power_model": self.power_model}
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"schema": RUN_SCHEMA, **asdict(self)}
+
+    @classmethod
+    def from_dict(cls, obj: Mapping[str, Any], source: str = RUN_FILE) -> StudyConfig:
+        if not isinstance(obj, Mapping) or obj.get("schema") != RUN_SCHEMA:
+            raise ResumeError(f"{source}: not a run file of this software (schema {RUN_SCHEMA!r} expected)")
+        names = {f.name for f in fields(cls)}
+        try:
+            return cls(**{k: v for k, v in obj.items() if k in names})
+        except (TypeError, ValueError) as exc:
+            raise ResumeError(f"{source}: {exc}") from exc
+
+
+@dataclass(frozen=True)
+class StudyResult:
+    out_dir: Path
+    config: StudyConfig
+    records: tuple[TrialRecord, ...]
+    engine: EngineResult | None
+    outputs: dict[str, Path] = field(default_factory=dict)
+    best: TrialRecord | None = None
+    nominal_metrics: Mapping[str, Any] | None = None
+    executor: str = ""
+
+
+def load_evaluator(spec: str) -> Callable[..., Mapping[str, Any]]:
+    """The function named ``module:function`` (top-level, so that workers can unpickle it)."""
+    module_name, sep, func_name = spec.partition(":")
+    if not sep or not module_name or not func_name:
+        raise EvaluatorError(f"evaluator {spec!r} must be written module:function")
+    try:
+        module = importlib.import_module(module_name)
+    except Exception as exc:  # noqa: BLE001 - any import failure means the evaluator is unusable
+        hint = " (the simulator, issue 6, is not installed in this checkout)" if spec == DEFAULT_EVALUATOR else ""
+        raise EvaluatorError(f"cannot import the evaluator module {module_name!r}{hint}: {exc}") from exc
+    func = getattr(module, func_name, None)
+    if not callable(func):
+        raise EvaluatorError(f"{module_name} has no function {func_name!r}")
+    return func
+
+
+def check_terrain(config: StudyConfig) -> None:
+    """For the simulator, the terrain must be one it knows."""
+    if config.evaluator != DEFAULT_EVALUATOR:
+        return
+    trial = importlib.import_module("offboard.sim.trial")
+    known = tuple(getattr(trial, "TERRAINS", ()))
+    if known and config.terrain not in known:
+        raise StudyError(f"unknown terrain {config.terrain!r}; choose one of {', '.join(known)}")
+
+
+def _write_json_atomic(path: Path, obj: Any) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w") as fh:
+        fh.write(json.dumps(obj, indent=2, allow_nan=False) + "\n")
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+def read_config(out_dir: Path) -> StudyConfig:
+    path = out_dir / RUN_FILE
+    try:
+        obj = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise ResumeError(f"{out_dir}: nothing to resume (no {RUN_FILE})") from None
+    except (OSError, ValueError) as exc:
+        raise ResumeError(f"{path}: unreadable: {exc}") from exc
+    return StudyConfig.from_dict(obj, str(path))
+
+
+def prepare(out_dir: str | Path, config: StudyConfig, resume: bool) -> StudyConfig:
+    """Create or reopen the run folder; returns the settings to run with."""
+    out = Path(out_dir)
+    if resume:
+        saved = read_config(out)
+        clashes = [f"{k}: the run has {getattr(saved, k)!r}, asked {getattr(config, k)!r}"
+                   for k in IDENTITY if getattr(saved, k) != getattr(config, k)]
+        if clashes:
+            raise ResumeError(f"{out}: cannot resume with other settings ({'; '.join(clashes)})")
+    elif (out / RUN_FILE).exists() or (out / LOG_FILE).exists():
+        raise ResumeError(f"{out} already holds a run; pass --resume to continue it, or choose another --out")
+    out.mkdir(parents=True, exist_ok=True)
+    _write_json_atomic(out / RUN_FILE, config.to_dict())
+    return config
+
+
+def resume_config(out_dir: str | Path, **overrides: Any) -> StudyConfig:
+    """The saved settings of a run, with ``overrides`` (None values ignored) applied."""
+    saved = read_config(Path(out_dir))
+    given = {k: v for k, v in overrides.items() if v is not None}
+    try:
+        return replace(saved, **given)
+    except (TypeError, ValueError) as exc:
+        raise ResumeError(str(exc)) from exc
+
+
+def best_record(records: Sequence[TrialRecord], objective: Objective) -> TrialRecord | None:
+    """Highest objective (lowest index on ties); for ``pareto`` the knee of the front."""
+    ok = sorted((r for r in records if r.ok and r.objective is not None), key=lambda r: r.index)
+    if not ok:
+        return None
+    if objective.is_multi:
+        return ok[knee_index([r.objective for r in ok])]
+    return max(ok, key=lambda r: (r.objective[0], -r.index))
+
+
+def front_records(records: Sequence[TrialRecord]) -> list[TrialRecord]:
+    ok = sorted((r for r in records if r.ok and r.objective is not None), key=lambda r: r.index)
+    return [ok[i] for i in pareto_indices([r.objective for r in ok])]
+
+
+def design_of(record: TrialRecord, config: StudyConfig, role: str) -> Design:
+    design = design_from_dict(record.design, require_morphology=True)
+    objective = config.objective_spec
+    meta = {
+        "name": f"{role} for {config.objective} on {config.terrain}",
+        "source": "rhex-codesign optimize",
+        "terrain": config.terrain,
+        "objective": config.objective,
+        "objective_metrics": list(objective.metrics),
+        "objective_values": list(record.objective or ()),
+        "method": config.method,
+        "seed": config.seed,
+        "trial": record.index,
+        "duration_s": config.duration_s,
+        "power_model": config.power_model,
+        "evaluator": config.evaluator,
+        "predicted": _json_safe(record.metrics),
+    }
+    return Design(design.gait, design.morphology, meta)
+
+
+def evaluate_nominal(out: Path, config: StudyConfig, handle: ExecutorHandle,
+                     evaluator: Callable[..., Mapping[str, Any]]) -> Mapping[str, Any] | None:
+    """The nominal robot on the run's terrain and seed, cached in ``nominal.json``."""
+    path = out / "nominal.json"
+    key = {k: getattr(config, k) for k in ("terrain", "seed", "duration_s", "power_model", "evaluator")}
+    try:
+        cached = json.loads(path.read_text())
+        if cached.get("settings") == key:
+            return cached.get("metrics")
+    except (OSError, ValueError, AttributeError):
+        pass
+    outcome = handle.executor.submit(run_trial, evaluator, nominal_design(), config.trial_kwargs()).result()
+    _write_json_atomic(path, {"settings": key, "metrics": _json_safe(outcome["metrics"]),
+                              "error": outcome["error"]})
+    return _json_safe(outcome["metrics"]) if outcome["metrics"] is not None else None
+
+
+def run_study(config: StudyConfig, out_dir: str | Path, *, resume: bool = False, workers: int | None = None,
+              scheduler: str | None = None, executor_kind: str | None = None, show_progress: bool = True,
+              stream: IO[str] | None = None, export: bool = True, proposer_options: Mapping[str, Any] | None = None,
+              engine_options: Mapping[str, Any] | None = None) -> StudyResult:
+    """Run (or resume) the study in ``out_dir`` and write its outputs."""
+    out = Path(out_dir)
+    evaluator = load_evaluator(config.evaluator)
+    check_terrain(config)
+    config = prepare(out, config, resume)
+    objective = config.objective_spec
+    if config.method == "bo":
+        import torch
+
+        # The workers use the cores; the optimiser's linear algebra is small.
+        torch.set_num_threads(1)
+    options = dict(proposer_options or {})
+    if config.method == "bo" and config.n_init is not None:
+        options.setdefault("n_init", config.n_init)
+    with RunLog(out / LOG_FILE) as log:
+        proposer = make_proposer(config.method, objective, config.seed, config.trials, history=log.records,
+                                 **options)
+        if executor_kind:
+            handle = ExecutorHandle(executor_kind, workers=workers, scheduler=scheduler)
+        else:
+            handle = open_executor(workers=workers, scheduler=scheduler)
+        with handle:
+            progress = None
+            if show_progress:
+                progress = Progress(objective, config.trials, log.records, stream=stream,
+                                    label=f"{config.method} {config.objective} {config.terrain}")
+            try:
+                engine = run_trials(proposer=proposer, evaluator=evaluator, trial_kwargs=config.trial_kwargs(),
+                                    budget=config.trials, handle=handle, log=log, objective=objective,
+                                    progress=progress, **dict(engine_options or {}))
+            finally:
+                if progress is not None:
+                    progress.close()
+            nominal = evaluate_nominal(out, config, handle, evaluator)
+            description = handle.description
+        records = tuple(log.records)
+    outputs, best = write_outputs(out, config, records, nominal, engine, description, export=export)
+    return StudyResult(out, config, records, engine, outputs, best, nominal, description)
+
+
+def write_outputs(out: Path, config: StudyConfig, records: Sequence[TrialRecord],
+                  nominal: Mapping[str, Any] | None, engine: EngineResult | None, executor: str = "",
+                  export: bool = True) -> tuple[dict[str, Path], TrialRecord | None]:
+    from .report import write_report
+
+    objective = config.objective_spec
+    outputs: dict[str, Path] = {"trials": out / LOG_FILE}
+    best = best_record(records, objective)
+    notes: list[str] = []
+    if best is not None:
+        best_design = design_of(best, config, "best design" if not objective.is_multi else "knee of the front")
+        path = out / "best.json"
+        path.write_text(best_design.to_json() + "\n")
+        outputs["best"] = path
+        if objective.is_multi:
+            front_dir = out / "pareto"
+            front_dir.mkdir(exist_ok=True)
+            for old in front_dir.glob("front_*.json"):
+                old.unlink()
+            for rank, record in enumerate(sorted(front_records(records), key=lambda r: r.objective[0])):
+                (front_dir / f"front_{rank:02d}_trial{record.index}.json").write_text(
+                    design_of(record, config, f"front design {rank}").to_json() + "\n")
+            outputs["pareto_designs"] = front_dir
+        if export:
+            outputs.update(_export_best(out, best_design, config, notes))
+    summary = {
+        "config": config.to_dict(),
+        "trials": len(records),
+        "failed": sum(1 for r in records if not r.ok),
+        "fell": sum(1 for r in records if r.fell),
+        "best": best.to_dict() if best is not None else None,
+        "nominal_metrics": nominal,
+        "wall_s_this_session": engine.wall_s if engine is not None else None,
+        "trial_cpu_s_total": sum(r.cpu_s for r in records),
+        "trial_wall_s_total": sum(r.wall_s for r in records),
+        "executor": executor,
+        "finished_unix": time.time(),
+    }
+    _write_json_atomic(out / "summary.json", _json_safe(summary))
+    outputs["summary"] = out / "summary.json"
+    outputs.update(write_report(out, config, records, best, nominal, engine, executor, notes))
+    return outputs, best
+
+
+def _export_best(out: Path, design: Design, config: StudyConfig, notes: list[str]) -> dict[str, Path]:
+    outputs: dict[str, Path] = {}
+    try:
+        from offboard.sim.model import write_scene
+    except ImportError as exc:
+        notes.append(f"MJCF scene not written: the simulator is not available ({exc})")
+    else:
+        outputs["scene"] = Path(write_scene(design, config.terrain, out / "scene", seed=config.seed))
+    from offboard.export.whegs import export_whegs
+
+    exported = export_whegs(design, out / "whegs")
+    outputs["whegs"] = exported.out_dir
+    return outputs
+
+
+def require_success(result: StudyResult) -> None:
+    if result.best is None:
+        raise OptimiseError(f"all {len(result.records)} trials failed; their errors are in "
+                            f"{result.out_dir / LOG_FILE}")

@@ -1,0 +1,111 @@
+"""Cheap synthetic evaluators with known optima, shaped like ``offboard.sim.trial.evaluate``.
+
+They take the same arguments and return metrics under the simulator's keys, so the optimiser, the
+engine, the executors and the CLI are tested without MuJoCo (``--evaluator
+offboard.opt.synthetic:hartmann_trial``). All are top-level functions, hence picklable.
+
+``efficiency_m_per_j`` is the Hartmann-6 function (negated to be maximised) of the first six unit
+coordinates, the standard BoTorch benchmark: maximum ``HARTMANN6_MAX`` at ``HARTMANN6_ARGMAX``,
+which satisfies the slow-arc constraint. ``speed_mps`` is a smooth bowl with its peak elsewhere
+(``SPEED_ARGMAX``), so the two conflict and ``pareto`` has a real front.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from typing import Any
+
+from shared.schema import Design
+
+from .space import design_to_unit
+
+_ALPHA = (1.0, 1.2, 3.0, 3.2)
+_A = ((10.0, 3.0, 17.0, 3.5, 1.7, 8.0),
+      (0.05, 10.0, 17.0, 0.1, 8.0, 14.0),
+      (3.0, 3.5, 1.7, 10.0, 17.0, 8.0),
+      (17.0, 8.0, 0.05, 10.0, 0.1, 14.0))
+_P = ((0.1312, 0.1696, 0.5569, 0.0124, 0.8283, 0.5886),
+      (0.2329, 0.4135, 0.8307, 0.3736, 0.1004, 0.9991),
+      (0.2348, 0.1451, 0.3522, 0.2883, 0.3047, 0.6650),
+      (0.4047, 0.8828, 0.8732, 0.5743, 0.1091, 0.0381))
+HARTMANN6_MAX = 3.32237
+HARTMANN6_ARGMAX = (0.20169, 0.150011, 0.476874, 0.275332, 0.311652, 0.6573)
+SPEED_ARGMAX = (0.8, 0.7, 0.3, 0.5, 0.75, 0.2, 0.5)
+
+
+def hartmann6(x: tuple[float, ...] | list[float]) -> float:
+    """Hartmann-6 negated (so larger is better) on x in [0, 1]^6."""
+    total = 0.0
+    for alpha, a_row, p_row in zip(_ALPHA, _A, _P):
+        total += alpha * math.exp(-sum(a * (xi - p) ** 2 for a, xi, p in zip(a_row, x, p_row)))
+    return total
+
+
+def speed_bowl(u: tuple[float, ...] | list[float]) -> float:
+    """A smooth peak of height 0.5 (m/s) at ``SPEED_ARGMAX``."""
+    return 0.5 * math.exp(-4.0 * sum((a - b) ** 2 for a, b in zip(u, SPEED_ARGMAX)))
+
+
+def _metrics(design: Design, terrain: str, duration_s: float, seed: int) -> dict[str, Any]:
+    if not isinstance(terrain, str):
+        raise ValueError(f"terrain must be a name, got {terrain!r}")
+    u = design_to_unit(design)
+    efficiency = hartmann6(u[:6])
+    speed = speed_bowl(u)
+    distance = speed * duration_s
+    energy = distance / efficiency if efficiency > 0 else float("inf")
+    return {
+        "distance_m": distance,
+        "speed_mps": speed,
+        "energy_j": energy,
+        "mean_power_w": energy / duration_s,
+        "efficiency_m_per_j": efficiency,
+        "fell": False,
+        "terrain": terrain,
+        "seed": seed,
+        "duration_s": duration_s,
+    }
+
+
+def hartmann_trial(design: Design, terrain: str = "flat", duration_s: float = 10.0, seed: int = 0,
+                   power_model: str = "electrical") -> dict[str, Any]:
+    """Instant synthetic trial: Hartmann-6 efficiency, bowl-shaped speed."""
+    return _metrics(design, terrain, duration_s, seed)
+
+
+def paced_trial(design: Design, terrain: str = "flat", duration_s: float = 10.0, seed: int = 0,
+                power_model: str = "electrical") -> dict[str, Any]:
+    """As ``hartmann_trial`` but takes ``duration_s / 50`` seconds of wall time (0.2 s for 10 s),
+    so that a run lasts long enough to be interrupted."""
+    time.sleep(duration_s / 50.0)
+    return _metrics(design, terrain, duration_s, seed)
+
+
+def flaky_trial(design: Design, terrain: str = "flat", duration_s: float = 10.0, seed: int = 0,
+                power_model: str = "electrical") -> dict[str, Any]:
+    """As ``hartmann_trial``, but raises where wheg thickness is in the top 20 % of its range, and
+    returns a NaN efficiency where the back wheg length is in its top 15 %."""
+    u = design_to_unit(design)
+    if u[6] > 0.8:
+        raise RuntimeError("synthetic crash: thick whegs")
+    metrics = _metrics(design, terrain, duration_s, seed)
+    if u[5] > 0.85:
+        metrics["efficiency_m_per_j"] = float("nan")
+    return metrics
+
+
+def dying_trial(design: Design, terrain: str = "flat", duration_s: float = 10.0, seed: int = 0,
+                power_model: str = "electrical") -> dict[str, Any]:
+    """As ``hartmann_trial``, but the whole process exits (as a simulator abort would) where wheg
+    thickness is in the top 10 % of its range."""
+    if design_to_unit(design)[6] > 0.9:
+        os._exit(3)
+    return _metrics(design, terrain, duration_s, seed)
+
+
+def failing_trial(design: Design, terrain: str = "flat", duration_s: float = 10.0, seed: int = 0,
+                  power_model: str = "electrical") -> dict[str, Any]:
+    """Always raises: a simulator that cannot run at all."""
+    raise RuntimeError("synthetic failure: this evaluator never succeeds")

@@ -1,0 +1,66 @@
+"""What an executor runs for one trial: the evaluator call, timed, with its failure caught.
+
+``run_trial`` is a top-level function of picklable arguments, so process pools and Dask workers
+can run it. It never raises for the evaluator's sake: an exception becomes an ``error`` string (with
+a short traceback), so that one bad design is logged as a failure instead of ending the run.
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+import threading
+import time
+import traceback
+from collections.abc import Callable, Mapping
+from typing import Any
+
+from shared.schema import Design
+
+TRACEBACK_CHARS = 2000
+
+
+def worker_name() -> str:
+    name = f"{socket.gethostname()}:{os.getpid()}"
+    thread = threading.current_thread()
+    if thread is not threading.main_thread():
+        name += f":{thread.name}"
+    return name
+
+
+def run_trial(evaluator: Callable[..., Mapping[str, Any]], design: Design,
+              trial_kwargs: Mapping[str, Any]) -> dict[str, Any]:
+    """Evaluate one design; returns ``{"metrics", "error", "traceback", "wall_s", "cpu_s", "worker"}``.
+
+    ``cpu_s`` is this thread's CPU time (the simulator steps on the calling thread).
+    """
+    wall0, cpu0 = time.perf_counter(), time.thread_time()
+    metrics: dict[str, Any] | None = None
+    error: str | None = None
+    tb: str | None = None
+    try:
+        result = evaluator(design, **dict(trial_kwargs))
+        if not isinstance(result, Mapping):
+            raise TypeError(f"the evaluator returned {type(result).__name__}, not a dict of metrics")
+        metrics = dict(result)
+    except Exception as exc:  # noqa: BLE001 - any evaluator failure is a logged, failed trial
+        error = f"{type(exc).__name__}: {exc}"
+        tb = traceback.format_exc()[-TRACEBACK_CHARS:]
+    return {
+        "metrics": metrics,
+        "error": error,
+        "traceback": tb,
+        "wall_s": time.perf_counter() - wall0,
+        "cpu_s": time.thread_time() - cpu0,
+        "worker": worker_name(),
+    }
+
+
+def init_worker() -> None:
+    """Process-pool initializer: one thread per worker (the pool already uses every core) and
+    Ctrl-C left to the parent, which shuts the pool down cleanly."""
+    import signal
+
+    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
+    signal.signal(signal.SIGINT, signal.SIG_IGN)

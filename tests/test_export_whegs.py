@@ -1,0 +1,115 @@
+"""Printable whegs: watertight manifold meshes whose measured dimensions match the design."""
+
+from __future__ import annotations
+
+import manifold3d
+import pytest
+import trimesh
+
+from offboard.cli import main
+from offboard.export.whegs import (
+    WHEG_WIDTH_MM,
+    ExportError,
+    HubSpec,
+    WhegSpec,
+    export_whegs,
+    measure_wheg,
+    wheg_manifold,
+    wheg_mesh,
+)
+from shared.schema import design_from_vector, nominal_design
+
+TOL_MM = 0.05
+
+
+@pytest.mark.parametrize("length_mm, thickness_mm", [(58.0, 1.7), (35.0, 0.8), (90.0, 4.0), (35.0, 4.0),
+                                                     (71.3, 2.35)])
+@pytest.mark.parametrize("side", ["left", "right"])
+def test_mesh_dimensions_match_the_design_within_0_05_mm(length_mm, thickness_mm, side):
+    mesh = wheg_mesh(WhegSpec("front", side, length_mm, thickness_mm))
+    m = measure_wheg(mesh)
+    assert m.length_mm == pytest.approx(length_mm, abs=TOL_MM)
+    assert m.thickness_mm == pytest.approx(thickness_mm, abs=TOL_MM)
+    assert m.width_mm == pytest.approx(WHEG_WIDTH_MM, abs=TOL_MM)
+    assert m.tip_reach_mm == pytest.approx(length_mm + thickness_mm / 2, abs=TOL_MM)
+    assert m.watertight and m.winding_consistent and m.is_volume and m.volume_mm3 > 0
+
+
+def test_a_wheg_is_one_solid_with_the_hub_holes_through_it():
+    mesh = wheg_mesh(WhegSpec("back", "left", 58.0, 1.7))
+    assert mesh.body_count == 1
+    # One closed surface with a hole for the bore and each of the four screws: genus 5.
+    assert mesh.euler_number == 2 - 2 * 5
+    hub = HubSpec()
+    solid = wheg_manifold(WhegSpec("back", "left", 58.0, 1.7))
+
+    def material_at(x, y, z):
+        probe = manifold3d.Manifold.cube((0.2, 0.2, 0.2), True).translate((x, y, z))
+        return (solid ^ probe).volume() > 0
+
+    mid = WHEG_WIDTH_MM / 2
+    assert not material_at(0.0, 0.0, mid)                                  # the bore on the hip axis
+    assert material_at(0.0, hub.boss_diameter_mm / 2 - 0.5, mid)           # the boss around it
+    r = hub.screw_circle_diameter_mm / 2 * 0.7071
+    assert not material_at(r, r, mid)                                      # a screw hole at 45 deg
+    assert not material_at(hub.recess_diameter_mm / 2 - 0.5, 0.0, WHEG_WIDTH_MM - 0.3)  # the horn recess
+    assert material_at(hub.recess_diameter_mm / 2 - 0.5, 0.0, WHEG_WIDTH_MM - 1.5)
+
+
+def test_left_and_right_whegs_are_mirror_images_bulging_opposite_ways():
+    left = wheg_mesh(WhegSpec("front", "left", 58.0, 1.7))
+    right = wheg_mesh(WhegSpec("front", "right", 58.0, 1.7))
+    assert left.volume == pytest.approx(right.volume, rel=1e-6)
+    assert left.bounds[1][0] == pytest.approx(29.85, abs=TOL_MM)      # the C bulges toward +x
+    assert right.bounds[0][0] == pytest.approx(-29.85, abs=TOL_MM)
+    assert left.bounds[0][1] == pytest.approx(-58.85, abs=TOL_MM)     # the leg points down
+
+
+def test_export_writes_six_stl_files_and_a_plate_that_read_back_watertight(tmp_path):
+    design = design_from_vector([1.0, 0.5, 0.0, 40.0, 80.0, 40.0, 2.5])
+    result = export_whegs(design, tmp_path)
+    assert sorted(p.name for p in tmp_path.glob("*.stl")) == sorted(
+        f"wheg_{pos}_{side}.stl" for pos in ("front", "middle", "back") for side in ("left", "right"))
+    lengths = {"front": 80.0, "middle": 60.0, "back": 40.0}
+    for name, path in result.stl.items():
+        mesh = trimesh.load(path)
+        assert mesh.is_watertight and mesh.is_volume
+        m = measure_wheg(mesh)
+        assert m.length_mm == pytest.approx(lengths[name.split("_")[1]], abs=TOL_MM)
+        assert m.thickness_mm == pytest.approx(2.5, abs=TOL_MM)
+    plate = trimesh.load(result.plate)
+    assert len(plate.geometry) == 6
+    assert plate.bounds[0][2] == pytest.approx(0.0, abs=1e-6)  # all flat on the bed
+    boxes = [g.bounds for g in plate.dump()]
+    for i, a in enumerate(boxes):
+        for b in boxes[i + 1:]:
+            overlap = all(a[0][k] < b[1][k] and b[0][k] < a[1][k] for k in (0, 1))
+            assert not overlap
+
+
+def test_impossible_whegs_are_refused_naming_the_dimension():
+    with pytest.raises(ExportError, match="thickness_mm"):
+        wheg_mesh(WhegSpec("front", "left", 10.0, 6.0))
+    with pytest.raises(ExportError, match="too short"):
+        wheg_mesh(WhegSpec("front", "left", 16.0, 1.0))
+
+
+def test_export_command_prints_measured_dimensions(tmp_path, capsys):
+    design = tmp_path / "d.json"
+    design.write_text(nominal_design().to_json())
+    assert main(["export", str(design), "--out", str(tmp_path / "w")]) == 0
+    out = capsys.readouterr().out
+    assert "wheg_front_left.stl" in out and "58.00" in out and "1.70" in out and "whegs_plate.3mf" in out
+    assert len(list((tmp_path / "w").glob("*.stl"))) == 6
+
+
+def test_export_command_refuses_a_gait_only_design(tmp_path, capsys):
+    obj = nominal_design().to_dict()
+    del obj["morphology"]
+    design = tmp_path / "gait.json"
+    import json
+
+    design.write_text(json.dumps(obj))
+    assert main(["export", str(design), "--out", str(tmp_path / "w")]) == 2
+    assert "morphology" in capsys.readouterr().err
+    assert not (tmp_path / "w").exists()

@@ -1,0 +1,88 @@
+"""BoTorch BO on cheap synthetic objectives with known optima (no MuJoCo)."""
+
+from __future__ import annotations
+
+import pytest
+
+from offboard.opt import space
+from offboard.opt.engine import run_trials
+from offboard.opt.executors import ExecutorHandle
+from offboard.opt.methods import make_proposer
+from offboard.opt.objectives import get_objective, hypervolume_2d
+from offboard.opt.runlog import RunLog
+from offboard.opt.synthetic import HARTMANN6_MAX, flaky_trial, hartmann_trial
+from shared.schema import check_design_dict
+
+#: Cheaper acquisition optimisation than the defaults, so the suite stays fast; still BoTorch's.
+FAST = {"num_restarts": 2, "raw_samples": 64, "mc_samples": 32, "maxiter": 20}
+
+
+def run_inline(tmp_path, method, evaluator, budget, objective="efficiency", seed=0, **options):
+    obj = get_objective(objective)
+    with RunLog(tmp_path / f"{method}-{objective}-{seed}.jsonl") as log:
+        proposer = make_proposer(method, obj, seed, budget, history=log.records, **options)
+        with ExecutorHandle("inline") as handle:
+            result = run_trials(proposer=proposer, evaluator=evaluator, trial_kwargs={"terrain": "flat"},
+                                budget=budget, handle=handle, log=log, objective=obj)
+    return list(result.records)
+
+
+def narrow_arc_trial(design, terrain="flat", duration_s=10.0, seed=0, power_model="electrical"):
+    """Best at the narrowest slow arc the constraint allows (5 deg): the optimum is on its edge."""
+    sweep = design.gait.slow_end_deg - design.gait.slow_start_deg
+    return {"efficiency_m_per_j": 1.0 - sweep / 100.0, "speed_mps": 0.1, "fell": False}
+
+
+def best(records):
+    return max(r.objective[0] for r in records if r.ok)
+
+
+def test_bo_nears_the_hartmann6_optimum_and_beats_random_search(tmp_path):
+    bo = run_inline(tmp_path, "bo", hartmann_trial, 24, **FAST)
+    rnd = run_inline(tmp_path, "random", hartmann_trial, 24)
+    assert [r.index for r in sorted(bo, key=lambda r: r.index)] == list(range(24))
+    assert best(bo) > 0.8 * HARTMANN6_MAX
+    assert best(bo) > best(rnd)
+    kinds = [r.proposal["kind"] for r in sorted(bo, key=lambda r: r.index)]
+    assert kinds[:5] == ["sobol"] * 5 and set(kinds[5:]) == {"model"}
+    assert {r.proposal["acquisition"] for r in bo if r.proposal["kind"] == "model"} == {"qLogNEI"}
+    # The initial design is the random baseline's first points.
+    assert [r.x for r in sorted(bo, key=lambda r: r.index)[:5]] == [r.x for r in sorted(rnd, key=lambda r: r.index)[:5]]
+
+
+def test_bo_never_proposes_a_design_outside_the_slow_arc_limits(tmp_path):
+    records = run_inline(tmp_path, "bo", narrow_arc_trial, 10, **FAST)
+    for r in records:
+        assert space.is_feasible(r.x)
+        assert check_design_dict(r.design, require_morphology=True) == []
+    top = max(records, key=lambda r: r.objective[0])
+    assert top.design["gait"]["slow_end_deg"] - top.design["gait"]["slow_start_deg"] < 8.0
+
+
+def test_pareto_bo_grows_the_speed_efficiency_front(tmp_path):
+    records = sorted(run_inline(tmp_path, "bo", hartmann_trial, 11, objective="pareto", **FAST),
+                     key=lambda r: r.index)
+    ref = get_objective("pareto").ref_point
+    initial = hypervolume_2d([r.objective for r in records[:5]], ref)
+    final = hypervolume_2d([r.objective for r in records], ref)
+    assert final > 1.2 * initial
+    assert {r.proposal.get("acquisition") for r in records[5:]} == {"qLogNEHVI"}
+    assert all(len(r.objective) == 2 for r in records)
+
+
+def test_crashes_and_nan_results_are_logged_as_failures_and_the_search_goes_on(tmp_path):
+    records = run_inline(tmp_path, "bo", flaky_trial, 16, n_init=10, **FAST)
+    failed = [r for r in records if not r.ok]
+    assert len(records) == 16 and failed
+    assert all(r.error and r.objective is None for r in failed)
+    assert any("synthetic crash" in r.error and r.traceback for r in failed) or any("not finite" in r.error
+                                                                                    for r in failed)
+    assert any(r.proposal["kind"] == "model" for r in records)
+    assert best(records) > 1.0
+
+
+def test_unknown_method_and_cmaes_for_pareto_are_refused():
+    with pytest.raises(ValueError, match="bo, random, cmaes"):
+        make_proposer("annealing", get_objective("speed"), 0, 10)
+    with pytest.raises(ValueError, match="single objective"):
+        make_proposer("cmaes", get_objective("pareto"), 0, 10)
