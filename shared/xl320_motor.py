@@ -14,6 +14,7 @@ energy for the same motion.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -102,6 +103,12 @@ def supply_current(drive_torque_nm: float, speed_rad_s: float, supply_v: float, 
     return (supply_power(drive_torque_nm, speed_rad_s, spec) + idle_power(supply_v, spec)) / supply_v
 
 
+@functools.lru_cache(maxsize=16)
+def _group_constants(spec: MotorSpec) -> tuple[float, float, float, float, float, float]:
+    return (spec.stall_torque_nm / spec.rated_voltage_v, spec.damping_nm_s_per_rad, spec.torque_constant_nm_per_a,
+            spec.winding_resistance_ohm, spec.back_emf_v_s_per_rad, spec.idle_current_a)
+
+
 def servo_group_powers(command_ratios: list[float], speeds_rad_s: list[float], supply_v: float,
                        torque_enabled: list[bool] | None = None,
                        spec: MotorSpec = XL320) -> tuple[float, float, float]:
@@ -111,18 +118,15 @@ def servo_group_powers(command_ratios: list[float], speeds_rad_s: list[float], s
     for a simulator's hot loop; mechanical sums max(0, tau * omega) per servo, signed sums tau *
     omega. A servo with torque disabled drives nothing (and draws only its idle current).
     """
-    gain = spec.stall_torque_nm * supply_v / spec.rated_voltage_v
-    slope = spec.damping_nm_s_per_rad
-    kt = spec.torque_constant_nm_per_a
-    r = spec.winding_resistance_ohm
-    ke = spec.back_emf_v_s_per_rad
-    electrical = len(command_ratios) * spec.idle_current_a * supply_v
+    stall_per_volt, slope, kt, r, ke, idle_a = _group_constants(spec)
+    gain = stall_per_volt * supply_v
+    electrical = len(command_ratios) * idle_a * supply_v
     mechanical = signed = 0.0
-    enabled = torque_enabled if torque_enabled is not None else [True] * len(command_ratios)
+    enabled = torque_enabled if torque_enabled is not None else (True,) * len(command_ratios)
     for u, w, on in zip(command_ratios, speeds_rad_s, enabled):
         if not on:
             continue
-        u = clamp_ratio(u)
+        u = 0.0 if u != u else -1.0 if u < -1.0 else 1.0 if u > 1.0 else u  # clamp_ratio, inlined
         tau = gain * u - slope * w
         current = tau / kt
         p_el = current * (current * r + ke * w)

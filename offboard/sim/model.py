@@ -315,7 +315,7 @@ def collision_for(scene: terrains.TerrainScene) -> str:
 def _scene_parts(design: Design, terrain: str, seed: int, n_links: int, hfield_source: str
                  ) -> tuple[RobotSpec, terrains.TerrainScene, str]:
     spec = robot_spec(_morphology_of(design), n_links)
-    scene = terrains.build_terrain(terrains.load_terrain(terrain), seed, hfield_source)
+    scene = terrains.build_terrain(terrains.resolve(terrain), seed, hfield_source)
     qpos = home_qpos(design, scene, spec)
     body = f"""  <statistic center="0.3 0 0.1" extent="0.8" meansize="0.02"/>
 
@@ -344,7 +344,7 @@ def _scene_parts(design: Design, terrain: str, seed: int, n_links: int, hfield_s
 def _merge_robot_and_scene(robot: str, scene_body: str, terrain: str) -> str:
     # One self-contained file: the robot's sections first, then the scene's, as an include would.
     inner = robot.split(">", 1)[1].rsplit("</mujoco>", 1)[0]
-    return f'<mujoco model="minirhex on {terrain}">{inner}\n{scene_body}</mujoco>\n'
+    return f'<mujoco model="minirhex on {terrains.resolve(terrain).name}">{inner}\n{scene_body}</mujoco>\n'
 
 
 def scene_xml(design: Design, terrain: str, seed: int = 0, n_links: int = materials.LINKS_PER_WHEG) -> str:
@@ -368,7 +368,7 @@ def write_scene(design: Design, terrain: str, out_dir: str | Path, seed: int = 0
             np.array([scene.hfield_nrow, scene.hfield_ncol], dtype=np.int32).tofile(fh)
             scene.hfield.astype(np.float32).tofile(fh)
     path = out / SCENE_FILE
-    path.write_text(f'<mujoco model="minirhex on {terrain}">\n  <include file="{ROBOT_FILE}"/>\n\n{body}</mujoco>\n')
+    path.write_text(f'<mujoco model="minirhex on {scene.spec.name}">\n  <include file="{ROBOT_FILE}"/>\n\n{body}</mujoco>\n')
     return path
 
 

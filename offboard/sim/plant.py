@@ -66,6 +66,8 @@ class RobotPlant:
         self.up = scene.up
         self.terrain_spec = scene.spec
         self.data = mujoco.MjData(self.model)
+        # Views into the state, made once: each attribute access on MjData builds a new array.
+        self._qpos_view, self._qvel_view, self._ctrl_view = self.data.qpos, self.data.qvel, self.data.ctrl
         self.mass_kg = float(self.model.body_mass.sum())
         offsets = [DEFAULT_ZERO_OFFSET_RAD] * N_LEGS if zero_offsets_rad is None else list(zero_offsets_rad)
         if len(offsets) != N_LEGS:
@@ -154,7 +156,8 @@ class RobotPlant:
         """
         steps = self._steps_cache.get(dt_s) or self._steps_of(dt_s)
         if ratios_by_leg is not None:
-            self._ratios = self._merge(ratios_by_leg, self._ratios, "ratio", _ratio_value)
+            self._ratios = _clamped_six(ratios_by_leg) or self._merge(ratios_by_leg, self._ratios, "ratio",
+                                                                       _ratio_value)
         if torque_enabled is not None:
             old = self._torque_on
             self._torque_on = self._merge(torque_enabled, self._torque_on, "torque_enabled", bool)
@@ -165,14 +168,14 @@ class RobotPlant:
         on = self._torque_on
         u = self._ratios if self._all_on else [r if e else 0.0 for r, e in zip(self._ratios, on)]
         data = self.data
-        data.ctrl[:] = u
+        self._ctrl_view[:] = u
         w0 = self._speeds
         mujoco.mj_step(self.model, data, nstep=steps)
         self._unchecked_steps += steps
         if self._unchecked_steps >= WARNING_CHECK_STEPS:
             self.check_stable()
-        q = self._qpos = data.qpos.tolist()
-        qvel = data.qvel.tolist()
+        q = self._qpos = self._qpos_view.tolist()
+        qvel = self._qvel_view.tolist()
         w1 = self._speeds = [s * qvel[i] for s, i in zip(self._mirror, self._hip_dof_list)]
         # Midpoint rule over the hold (u is constant during it): one evaluation of the shared model.
         electrical, mechanical, signed = servo_group_powers(u, [0.5 * (a + b) for a, b in zip(w0, w1)],
@@ -190,8 +193,8 @@ class RobotPlant:
 
     def _refresh(self) -> None:
         """Cache the state the read-outs use (valid until the next ``advance`` or ``reset``)."""
-        self._qpos = self.data.qpos.tolist()
-        qvel = self.data.qvel.tolist()
+        self._qpos = self._qpos_view.tolist()
+        qvel = self._qvel_view.tolist()
         self._speeds = [s * qvel[i] for s, i in zip(self._mirror, self._hip_dof_list)]
 
     def _steps_of(self, dt_s: float) -> int:
@@ -207,14 +210,6 @@ class RobotPlant:
 
     @staticmethod
     def _merge(values, current: list, what: str, convert) -> list:
-        if type(values) is list and len(values) == N_LEGS and convert is _ratio_value:
-            # The hot path (a controller's six floats): clamp in place of per-item conversion.
-            out = []
-            for r in values:
-                if type(r) is not float or r != r:
-                    return [convert(v) for v in values]  # the slow path raises the clear error
-                out.append(-1.0 if r < -1.0 else 1.0 if r > 1.0 else r)
-            return out
         out = list(current)
         if isinstance(values, Mapping):
             for leg, v in values.items():
@@ -297,6 +292,18 @@ class RobotPlant:
         return scoring.score(self._initial_pos, self._initial_rot, final_pos, final_rot, self.scored_time_s,
                              self.electrical_energy_j, self.mechanical_energy_j, self.signed_energy_j,
                              self.mass_kg, self.max_tilt_rad, self.up, power_model, materials.GRAVITY_M_S2)
+
+
+def _clamped_six(values) -> list[float] | None:
+    """The hot path: a list of six plain floats, clamped; None sends anything else to the checks."""
+    if type(values) is not list or len(values) != N_LEGS:
+        return None
+    out = []
+    for r in values:
+        if type(r) is not float or r != r:
+            return None
+        out.append(-1.0 if r < -1.0 else 1.0 if r > 1.0 else r)
+    return out
 
 
 def _ratio_value(value: float) -> float:

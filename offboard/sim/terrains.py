@@ -75,6 +75,11 @@ def load_terrain(name: str) -> TerrainSpec:
     return terrain_from_dict(raw, source=str(path))
 
 
+def resolve(terrain: str | TerrainSpec) -> TerrainSpec:
+    """A terrain name's data file, or a ``TerrainSpec`` as given (calibration studies pass their own)."""
+    return terrain if isinstance(terrain, TerrainSpec) else load_terrain(terrain)
+
+
 def terrain_from_dict(raw: Any, source: str = "terrain") -> TerrainSpec:
     if not isinstance(raw, dict):
         raise TerrainError(f"{source}: a terrain must be a JSON object")

@@ -50,7 +50,7 @@ def _check(design: Any, terrain: str, duration_s: float, power_model: str) -> De
         raise TrialError(f"expected a Design, got {type(design).__name__}")
     if design.morphology is None:
         raise TrialError("the design has no morphology section: a trial needs wheg lengths and thickness")
-    terrains.load_terrain(terrain)
+    terrains.resolve(terrain)
     scoring.check_power_model(power_model)
     if isinstance(duration_s, bool) or not isinstance(duration_s, (int, float)) or not (
             0.0 < duration_s <= MAX_DURATION_S and math.isfinite(duration_s)):
@@ -104,7 +104,7 @@ def run_trial(design: Design, terrain: str = "flat", duration_s: float = 10.0, s
         if on_tick is not None:
             on_tick(walk.plant, t_s)
     metrics = walk.plant.metrics(power_model)
-    metrics.update({"terrain": terrain, "seed": int(seed)})
+    metrics.update({"terrain": terrains.resolve(terrain).name, "seed": int(seed)})
     return metrics, walk.plant
 
 
