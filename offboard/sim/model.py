@@ -165,7 +165,7 @@ def _wheg_xml(leg_number: int, wheg: WhegModel, indent: str, collision: str = "c
             f'{pad}  {_collision_geom(leg_number, j, wheg, dx, dz, quat, collision)}',
         ]
     tip = pts[-1][0] - pts[-2][0], pts[-1][1] - pts[-2][1]
-    lines.append(f'{indent + "  " * (wheg.n_links - 1)}  <site name="tip_{leg_number}" pos="{_f(tip[0], 0, tip[1])}"/>')
+    lines.append(f'{indent + "  " * (wheg.n_links - 1)}  <site name="tip_{leg_number}" pos="{_f(tip[0], 0, tip[1])}" group="4"/>')
     for j in reversed(range(wheg.n_links)):
         lines.append(f'{indent + "  " * j}</body>')
     return "\n".join(lines)
@@ -259,7 +259,7 @@ def _robot_xml(spec: RobotSpec, motor: MotorSpec, supply_v: float, fixed_base: b
       <geom class="visual" type="box" size="{_f(0.095, 0.055, 0.0015)}" pos="{_f(0, 0, -lz / 2 + 0.0015)}"
         material="plate"/>
       <geom class="collision" name="body" type="box" size="{_f(lx / 2, ly / 2, lz / 2)}"/>
-      <site name="imu" pos="0 0 0"/>
+      <site name="imu" pos="0 0 0" group="4"/>
       <camera name="track" mode="trackcom" pos="0.35 -0.55 0.3" xyaxes="0.844 0.537 0 -0.202 0.317 0.927"/>
 {chr(10).join(legs_xml)}
     </body>
