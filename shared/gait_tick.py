@@ -15,14 +15,18 @@ states between ticks for a caller's loop. Pure Python, no numpy: the robot impor
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
-from firmware_py.xl320.units import DEFAULT_ZERO_OFFSET_RAD, dead_zone_centre_leg, servo_to_leg_angle
+from firmware_py.xl320.units import DEFAULT_ZERO_OFFSET_RAD, dead_zone_centre_leg
 from shared.buehler import BuehlerClock, clock_for
 from shared.leg_control import DEFAULT_GAINS, Gains, LegState, leg_command
 from shared.legs import LEGS
 from shared.schema import Gait
+
+_PI = math.pi
+_TWO_PI = 2.0 * math.pi
 
 
 @dataclass(frozen=True)
@@ -67,10 +71,12 @@ def servo_commands(targets: Sequence[tuple[float, float]], readings_servo_rad: S
         raise ValueError("targets, readings, states and mounts must have one entry per leg")
     ratios: list[float] = []
     new_states: list[LegState] = []
+    command = leg_command
     for (target, rate), reading, state, mount in zip(targets, readings_servo_rad, states, mounts):
         sign = mount.mirror_sign
-        measured = None if reading is None else servo_to_leg_angle(reading, sign, mount.zero_offset_rad)
-        ratio, state = leg_command(target, rate, measured, mount.dead_zone_centre_leg_rad, kp_per_s, state, gains)
+        # servo_to_leg_angle of firmware_py.xl320.units, written out (six legs at 200 Hz)
+        measured = None if reading is None else (sign * (reading - mount.zero_offset_rad) + _PI) % _TWO_PI - _PI
+        ratio, state = command(target, rate, measured, mount.dead_zone_centre_leg_rad, kp_per_s, state, gains)
         ratios.append(sign * ratio)
         new_states.append(state)
     return ratios, new_states

@@ -76,10 +76,12 @@ def leg_command(target_rad: float, target_rate_rad_s: float, measured_rad: float
     if measured_rad is None:
         direction = state.recovering or state.last_direction or 1
         speed = direction * max(gains.recovery_speed_rad_s, abs(target_rate_rad_s))
-        return _ratio(speed, gains), LegState(recovering=direction, last_direction=direction)
-    speed = target_rate_rad_s + kp_per_s * wrap_angle(target_rad - measured_rad)
+        return _ratio(speed, gains), LegState(direction, direction)
+    # wrap_angle and _ratio written out: this runs for six legs at 200 Hz on the robot and in every trial.
+    speed = target_rate_rad_s + kp_per_s * ((target_rad - measured_rad + math.pi) % TWO_PI - math.pi)
     direction = 1 if speed > 0 else -1 if speed < 0 else state.last_direction
-    return _ratio(speed, gains), LegState(recovering=0, last_direction=direction)
+    ratio = speed / gains.full_speed_rad_s
+    return (-1.0 if ratio < -1.0 else 1.0 if ratio > 1.0 else ratio), LegState(0, direction)
 
 
 def _ratio(speed_rad_s: float, gains: Gains) -> float:

@@ -122,10 +122,12 @@ def servo_group_powers(command_ratios: list[float], speeds_rad_s: list[float], s
     gain = stall_per_volt * supply_v
     electrical = len(command_ratios) * idle_a * supply_v
     mechanical = signed = 0.0
-    enabled = torque_enabled if torque_enabled is not None else (True,) * len(command_ratios)
-    for u, w, on in zip(command_ratios, speeds_rad_s, enabled):
-        if not on:
-            continue
+    if torque_enabled is not None and not all(torque_enabled):
+        command_ratios = [u if on else 0.0 for u, on in zip(command_ratios, torque_enabled)]
+        slopes = [slope if on else 0.0 for on in torque_enabled]
+    else:
+        slopes = (slope,) * len(command_ratios)
+    for u, w, slope in zip(command_ratios, speeds_rad_s, slopes):
         u = 0.0 if u != u else -1.0 if u < -1.0 else 1.0 if u > 1.0 else u  # clamp_ratio, inlined
         tau = gain * u - slope * w
         current = tau / kt

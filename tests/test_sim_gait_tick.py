@@ -64,3 +64,22 @@ def test_bad_mounts_and_lengths_are_refused():
         default_mounts([0.0] * 5)
     with pytest.raises(ValueError, match="one entry per leg"):
         servo_commands([(0.0, 0.0)] * 6, [None] * 5, [LegState()] * 6)
+
+
+def test_the_tick_maps_readings_exactly_as_the_device_edge_does():
+    import random
+
+    from firmware_py.xl320.units import servo_to_leg_angle
+
+    rnd = random.Random(5)
+    clock = clock_for(nominal_gait())
+    for _ in range(200):
+        mounts = default_mounts([rnd.uniform(0, 2 * math.pi) for _ in range(6)])
+        readings = [rnd.uniform(0, math.radians(300)) for _ in range(6)]
+        targets = clock.targets(rnd.uniform(0, 20))
+        states = [LegState(rnd.choice([0, 1, -1]), rnd.choice([1, -1])) for _ in range(6)]
+        ratios, new = servo_commands(targets, readings, states, mounts)
+        for (t, rate), r, st, m, ratio, ns in zip(targets, readings, states, mounts, ratios, new):
+            expected = leg_command(t, rate, servo_to_leg_angle(r, m.mirror_sign, m.zero_offset_rad),
+                                   m.dead_zone_centre_leg_rad, DEFAULT_GAINS.kp_walk_per_s, st)
+            assert (ratio, ns) == (m.mirror_sign * expected[0], expected[1])

@@ -120,3 +120,21 @@ def test_the_plant_never_warns_under_random_commands():
     plant.check_stable()
     assert all(w.number == 0 for w in plant.data.warning)
     assert mujoco.mjtWarning.mjNWARNING == len(plant.data.warning)
+
+
+def test_batched_group_powers_equal_the_scalar_motor_model():
+    import random
+
+    from shared.xl320_motor import servo_group_powers
+
+    rnd = random.Random(2)
+    for _ in range(500):
+        u = [rnd.uniform(-1.5, 1.5) for _ in range(6)]
+        w = [rnd.uniform(-15, 15) for _ in range(6)]
+        on = [rnd.random() > 0.3 for _ in range(6)]
+        v = rnd.uniform(6.0, 8.4)
+        tau = [drive_torque(a, b, v) if o else 0.0 for a, b, o in zip(u, w, on)]
+        electrical, mechanical, signed = servo_group_powers(u, w, v, on)
+        assert electrical == pytest.approx(sum(supply_power(t, b) + idle_power(v) for t, b in zip(tau, w)))
+        assert mechanical == pytest.approx(sum(max(0.0, t * b) for t, b in zip(tau, w)), abs=1e-12)
+        assert signed == pytest.approx(sum(t * b for t, b in zip(tau, w)), abs=1e-12)

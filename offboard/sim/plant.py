@@ -170,7 +170,7 @@ class RobotPlant:
         data = self.data
         self._ctrl_view[:] = u
         w0 = self._speeds
-        mujoco.mj_step(self.model, data, nstep=steps)
+        mujoco.mj_step(self.model, data, steps)
         self._unchecked_steps += steps
         if self._unchecked_steps >= WARNING_CHECK_STEPS:
             self.check_stable()

@@ -81,8 +81,10 @@ class Walk:
     def tick(self) -> float:
         """One control tick of walking; returns the clock time reached."""
         plant = self.plant
+        to_raw, to_angle = servo_angle_to_raw, raw_to_servo_angle
+        readings = [to_angle(to_raw(a)) for a in plant.servo_angles_rad()]  # sensor_readings, inlined
         try:
-            plant.advance(self.tick_s, self.controller.tick(self.t_s, sensor_readings(plant.servo_angles_rad())))
+            plant.advance(self.tick_s, self.controller.tick(self.t_s, readings))
         except PlantError as exc:  # the controller produced something the plant refuses: a bug
             raise SimulationError(f"controller output rejected by the plant: {exc}") from exc
         self._k += 1
