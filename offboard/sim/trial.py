@@ -74,6 +74,11 @@ class Walk:
         plant, controller = self.plant, self.controller
         for _ in range(int(round(settle_s / self.tick_s))):
             plant.advance(self.tick_s, controller.hold(sensor_readings(plant.servo_angles_rad())))
+        # Walking starts with fresh leg states, as the runtime's walk entry does. A leg held in the
+        # blind arc ends the hold crossing it open loop, and carrying that into the walk sent the
+        # legs the wrong way first: a stumble (31 deg tilt, 8 % of a 10 s trial's energy on the
+        # nominal robot) that the robot never takes (measured through the twin: docs/twin.md).
+        controller.reset()
         plant.start_scoring()
         self._k = 0
         self.t_s = 0.0
