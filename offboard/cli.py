@@ -11,6 +11,7 @@ COMMANDS = (
     "offboard.commands.design",
     "offboard.commands.link",
     "offboard.commands.optimize",
+    "offboard.commands.campaign",
     "offboard.commands.export",
     "offboard.commands.evaluate",
     "offboard.commands.view",

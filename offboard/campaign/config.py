@@ -1,0 +1,204 @@
+"""A campaign's settings, its ``campaign.json``, and the check that a resume agrees with them.
+
+One ``CampaignConfig`` gives every study its ``StudyConfig`` (same method, seed, trial length,
+power model and evaluator; one objective and one terrain each) and the cross-evaluation its seeds.
+The settings that define the campaign (``IDENTITY``) must agree on resume; the trial budget may
+grow (studies then continue) and ``cross_seeds`` may change (finished cells are reused).
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import os
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, fields, replace
+from pathlib import Path
+from typing import Any
+
+from offboard.opt.errors import OptimiseError
+from offboard.opt.study import DEFAULT_EVALUATOR, StudyConfig
+
+from .errors import CampaignResumeError, CampaignSettingsError
+
+CAMPAIGN_SCHEMA = "rhex-campaign/1"
+CAMPAIGN_FILE = "campaign.json"
+STUDIES_DIR = "studies"
+DEFAULT_TERRAINS = ("flat", "rough", "stairs", "ramp")
+#: The paper's two optimisations per terrain: EOP (efficiency) and SOP (speed).
+OBJECTIVES = ("efficiency", "speed")
+ROLE_OF_OBJECTIVE = {"efficiency": "eop", "speed": "sop"}
+DEFAULT_CROSS_SEEDS = 3
+IDENTITY = ("terrains", "objectives", "method", "seed", "duration_s", "power_model", "evaluator")
+
+
+@dataclass(frozen=True)
+class StudySpec:
+    """One of the campaign's optimisations."""
+
+    objective: str
+    terrain: str
+    config: StudyConfig
+
+    @property
+    def name(self) -> str:
+        """Folder name under ``studies/``: ``efficiency-flat``."""
+        return f"{self.objective}-{self.terrain}"
+
+    @property
+    def design_name(self) -> str:
+        """Name of its best design: ``eop-flat`` (efficiency) or ``sop-flat`` (speed)."""
+        return f"{ROLE_OF_OBJECTIVE[self.objective]}-{self.terrain}"
+
+
+@dataclass(frozen=True)
+class CampaignConfig:
+    terrains: tuple[str, ...] = DEFAULT_TERRAINS
+    objectives: tuple[str, ...] = OBJECTIVES
+    trials: int = 100
+    seed: int = 0
+    method: str = "bo"
+    duration_s: float = 10.0
+    power_model: str = "electrical"
+    evaluator: str = DEFAULT_EVALUATOR
+    #: Seeds per cross-evaluation cell on a terrain whose ground depends on the seed (``rough``):
+    #: the optimisation's own seed and the next ``cross_seeds - 1``. Other terrains get one.
+    cross_seeds: int = DEFAULT_CROSS_SEEDS
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "terrains", tuple(self.terrains))
+        object.__setattr__(self, "objectives", tuple(self.objectives))
+        for label, values in (("terrains", self.terrains), ("objectives", self.objectives)):
+            if not values:
+                raise CampaignSettingsError(f"a campaign needs at least one of its {label}")
+            if not all(isinstance(v, str) and v for v in values):
+                raise CampaignSettingsError(f"{label} must be names (got {list(values)!r})")
+            repeated = sorted({v for v in values if values.count(v) > 1})
+            if repeated:
+                raise CampaignSettingsError(f"{label} named twice: {', '.join(repeated)}")
+        unknown = [o for o in self.objectives if o not in OBJECTIVES]
+        if unknown:
+            raise CampaignSettingsError(f"unknown objective {unknown[0]!r} for a campaign; choose from "
+                                        f"{', '.join(OBJECTIVES)} (the paper's EOP and SOP)")
+        if isinstance(self.cross_seeds, bool) or not isinstance(self.cross_seeds, int) or self.cross_seeds < 1:
+            raise CampaignSettingsError(f"cross_seeds must be a whole number >= 1 (got {self.cross_seeds!r})")
+        try:
+            self.studies()  # every study's own checks: method, budget, seed, duration
+        except OptimiseError as exc:
+            raise CampaignSettingsError(str(exc)) from exc
+
+    def study_config(self, objective: str, terrain: str) -> StudyConfig:
+        return StudyConfig(terrain=terrain, objective=objective, method=self.method, trials=self.trials,
+                           seed=self.seed, duration_s=self.duration_s, power_model=self.power_model,
+                           evaluator=self.evaluator)
+
+    def studies(self) -> list[StudySpec]:
+        """All optimisations, the efficiency ones first (their designs are cross-evaluated)."""
+        return [StudySpec(o, t, self.study_config(o, t)) for o in OBJECTIVES if o in self.objectives
+                for t in self.terrains]
+
+    @property
+    def crosseval_objective(self) -> str:
+        """Whose designs the cross-evaluation compares: efficiency (the paper's), else speed."""
+        return "efficiency" if "efficiency" in self.objectives else self.objectives[0]
+
+    def trial_kwargs(self, terrain: str, seed: int) -> dict[str, Any]:
+        return {"terrain": terrain, "duration_s": self.duration_s, "seed": seed, "power_model": self.power_model}
+
+    def to_dict(self) -> dict[str, Any]:
+        out = asdict(self)
+        out["terrains"] = list(self.terrains)
+        out["objectives"] = list(self.objectives)
+        return {"schema": CAMPAIGN_SCHEMA, **out}
+
+    @classmethod
+    def from_dict(cls, obj: Mapping[str, Any], source: str = CAMPAIGN_FILE) -> CampaignConfig:
+        if not isinstance(obj, Mapping) or obj.get("schema") != CAMPAIGN_SCHEMA:
+            raise CampaignResumeError(f"{source}: not a campaign file of this software "
+                                      f"(schema {CAMPAIGN_SCHEMA!r} expected)")
+        names = {f.name for f in fields(cls)}
+        try:
+            return cls(**{k: v for k, v in obj.items() if k in names})
+        except (TypeError, ValueError) as exc:
+            raise CampaignResumeError(f"{source}: {exc}") from exc
+
+
+def seeded_terrains(evaluator: str, terrains: tuple[str, ...]) -> frozenset[str]:
+    """The terrains whose ground depends on the seed. For the simulator: heightfields (``rough``).
+    Another evaluator may say with a module-level ``SEEDED_TERRAINS``; otherwise all count as seeded."""
+    if evaluator == DEFAULT_EVALUATOR:
+        from offboard.sim import terrains as sim_terrains
+
+        return frozenset(t for t in terrains if sim_terrains.load_terrain(t).kind == "heightfield")
+    module = importlib.import_module(evaluator.partition(":")[0])
+    declared = getattr(module, "SEEDED_TERRAINS", None)
+    if declared is None:
+        return frozenset(terrains)
+    return frozenset(t for t in terrains if t in declared)
+
+
+def crosseval_seeds(config: CampaignConfig, terrain: str, seeded: frozenset[str]) -> tuple[int, ...]:
+    """The seeds of one cross-evaluation cell: the campaign's seed first (the optimisation's own ground)."""
+    count = config.cross_seeds if terrain in seeded else 1
+    return tuple(config.seed + k for k in range(count))
+
+
+def write_json_atomic(path: Path, obj: Any) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w") as fh:
+        fh.write(json.dumps(obj, indent=2, allow_nan=False) + "\n")
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+def read_campaign(out_dir: Path) -> CampaignConfig:
+    path = out_dir / CAMPAIGN_FILE
+    try:
+        obj = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise CampaignResumeError(f"{out_dir}: no campaign to resume (no {CAMPAIGN_FILE})") from None
+    except (OSError, ValueError) as exc:
+        raise CampaignResumeError(f"{path}: unreadable: {exc}") from exc
+    return CampaignConfig.from_dict(obj, str(path))
+
+
+def resume_settings(out_dir: str | Path, **given: Any) -> CampaignConfig:
+    """The saved settings of the campaign in ``out_dir``, checked against the ones ``given``
+    (None = not given). Identity settings must agree; the budget may grow, not shrink."""
+    out = Path(out_dir)
+    saved = read_campaign(out)
+    given = {k: (tuple(v) if isinstance(v, list) else v) for k, v in given.items() if v is not None}
+    clashes = [f"{k}: the campaign has {_show(getattr(saved, k))}, asked {_show(v)}"
+               for k, v in given.items() if k in IDENTITY and getattr(saved, k) != v]
+    if "trials" in given and given["trials"] < saved.trials:
+        clashes.append(f"trials: the campaign has {saved.trials}, asked {given['trials']} (a budget cannot shrink)")
+    if clashes:
+        raise CampaignResumeError(f"{out}: cannot resume with other settings ({'; '.join(clashes)})")
+    try:
+        return replace(saved, **given)
+    except (TypeError, ValueError) as exc:
+        raise CampaignResumeError(str(exc)) from exc
+
+
+def _show(value: Any) -> str:
+    return " ".join(value) if isinstance(value, tuple) else repr(value)
+
+
+def prepare(out_dir: Path, config: CampaignConfig, resume: bool) -> None:
+    """Create the campaign folder (or check a resume against it) and write ``campaign.json``."""
+    if resume:
+        saved = read_campaign(out_dir)
+        clashes = [k for k in IDENTITY if getattr(saved, k) != getattr(config, k)]
+        if clashes:
+            raise CampaignResumeError(f"{out_dir}: cannot resume with other settings ({', '.join(clashes)})")
+        if config.trials < saved.trials:
+            raise CampaignResumeError(f"{out_dir}: the budget cannot shrink ({saved.trials} -> {config.trials})")
+    elif (out_dir / CAMPAIGN_FILE).exists():
+        raise CampaignResumeError(f"{out_dir} already holds a campaign; pass --resume to continue it, "
+                                  "or choose another --out")
+    elif (out_dir / STUDIES_DIR).exists():
+        raise CampaignResumeError(f"{out_dir}/{STUDIES_DIR} exists but there is no {CAMPAIGN_FILE}: "
+                                  "choose another --out")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    write_json_atomic(out_dir / CAMPAIGN_FILE, config.to_dict())

@@ -1,0 +1,126 @@
+"""``rhex-codesign campaign``: the paper's experiments: EOP and SOP per terrain, then the cross-evaluation.
+
+Exit status: 0 when every study gave a design and the outputs are written; 1 when some study's
+trials all failed (the outputs are written for the rest); 2 for a mistake (bad option, a folder
+that already holds a campaign, a resume that contradicts its settings). Ctrl-C stops after the
+running trials are logged; ``--resume`` continues.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from shared.cli import CliError, positive_float, positive_int
+
+from .optimize import METHOD_NAMES, POWER_MODEL_NAMES, _seed
+
+CAMPAIGN_OBJECTIVES = ("efficiency", "speed")
+DEFAULT_OUT = "runs/campaign"
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "campaign", help="the paper's experiments: EOP and SOP on each terrain, then the cross-evaluation",
+        description="Run one optimisation per objective and terrain (the paper's EOP and SOP), then evaluate every "
+                    "efficiency-optimised design and the nominal on every terrain. Writes summary.md/.csv (the "
+                    "paper's table), crosseval.csv and crosseval.png (the matrix and its heat map), designs/ "
+                    "(pushable) and whegs/ (printable), with each study in studies/. Defaults: all four "
+                    "terrains, both objectives, 100 trials, BO, one worker per core.")
+    p.add_argument("--terrains", nargs="+", default=None, metavar="T",
+                   help="terrains (default flat rough stairs ramp)")
+    p.add_argument("--objectives", nargs="+", choices=CAMPAIGN_OBJECTIVES, default=None,
+                   help="efficiency (EOP) and/or speed (SOP) (default both)")
+    p.add_argument("--trials", type=positive_int, default=None, help="trial budget of each study (default 100)")
+    p.add_argument("--seed", type=_seed, default=None, help="seed of the optimisers and the terrain (default 0)")
+    p.add_argument("--out", default=None, metavar="DIR", help=f"output folder (default {DEFAULT_OUT})")
+    p.add_argument("--method", choices=METHOD_NAMES, default=None, help="bo (default), random or cmaes")
+    p.add_argument("--workers", type=positive_int, default=None,
+                   help="trials run at once (default: one per core locally, every thread of a Dask cluster)")
+    p.add_argument("--scheduler", default=None, metavar="ADDR",
+                   help="run trials on a Dask cluster, e.g. tcp://HOST:8786 (workers need this package installed)")
+    p.add_argument("--resume", nargs="?", const=True, default=False, metavar="DIR",
+                   help="continue the campaign in DIR (or in --out): finished studies and cells are kept; "
+                        "--trials may raise the budget")
+    p.add_argument("--duration", type=positive_float, default=None, metavar="S",
+                   help="simulated seconds per trial (default 10)")
+    p.add_argument("--power-model", choices=POWER_MODEL_NAMES, default=None,
+                   help="electrical (default) or mechanical")
+    p.add_argument("--cross-seeds", type=positive_int, default=None, metavar="K",
+                   help="seeds per cross-evaluation cell on a seeded terrain (rough): the campaign's seed and the "
+                        "next K-1 (default 3); the other terrains are the same for every seed and get one")
+    p.add_argument("--evaluator", default=None, metavar="MODULE:FUNCTION",
+                   help="trial function (default offboard.sim.trial:evaluate); "
+                        "offboard.campaign.synthetic:terrain_trial for a fast dry run")
+    p.add_argument("--no-export", action="store_true", help="skip the STL whegs")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    p.set_defaults(func=run_campaign_command)
+
+
+def _out_dir(args: argparse.Namespace) -> Path:
+    if isinstance(args.resume, str):
+        if args.out and Path(args.out) != Path(args.resume):
+            raise CliError(f"--resume {args.resume} and --out {args.out} name different folders")
+        return Path(args.resume)
+    return Path(args.out or DEFAULT_OUT)
+
+
+def run_campaign_command(args: argparse.Namespace) -> int:
+    from offboard.campaign.config import CampaignConfig, resume_settings
+    from offboard.campaign.errors import CampaignError
+    from offboard.campaign.runner import run_campaign
+    from offboard.opt.errors import OptimiseError
+
+    given = {"terrains": tuple(args.terrains) if args.terrains else None,
+             "objectives": tuple(args.objectives) if args.objectives else None,
+             "trials": args.trials, "seed": args.seed, "method": args.method, "duration_s": args.duration,
+             "power_model": args.power_model, "evaluator": args.evaluator, "cross_seeds": args.cross_seeds}
+    out = _out_dir(args)
+    try:
+        if args.resume:
+            config = resume_settings(out, **given)
+        else:
+            config = CampaignConfig(**{k: v for k, v in given.items() if v is not None})
+    except CampaignError as exc:
+        raise CliError(str(exc)) from exc
+    if not args.quiet:
+        print(f"rhex-codesign campaign: {len(config.studies())} studies ({' '.join(config.objectives)} x "
+              f"{' '.join(config.terrains)}), {config.trials} trials each, {config.method}, seed {config.seed} "
+              f"-> {out}", file=sys.stderr)
+    try:
+        result = run_campaign(config, out, resume=bool(args.resume), workers=args.workers, scheduler=args.scheduler,
+                              show_progress=not args.quiet, export=not args.no_export)
+    except KeyboardInterrupt:
+        print(f"\ninterrupted: finished trials and cells are logged; continue with "
+              f"rhex-codesign campaign --resume {out}", file=sys.stderr)
+        raise
+    except (CampaignError, OptimiseError) as exc:
+        raise CliError(str(exc)) from exc
+    _print_summary(result)
+    if result.missing:
+        raise CliError(f"no design from {', '.join(result.missing)}: every trial failed (see their trials.jsonl)",
+                       exit_code=1)
+    return 0
+
+
+def _print_summary(result) -> None:
+    from offboard.campaign.tables import design_label, fmt, fmt_ratio
+
+    print(f"{'terrain':8s} {'EOP m/J':>9s} {'SOP m/s':>9s} {'nominal m/J':>12s} {'nominal m/s':>12s} "
+          f"{'EOP/nom':>8s} {'SOP/nom':>8s}")
+    for r in result.rows:
+        eop = fmt((r.eop or {}).get("efficiency_m_per_j"))
+        sop = fmt((r.sop or {}).get("speed_mps"))
+        nom_e = fmt((r.nominal or {}).get("efficiency_m_per_j"))
+        nom_s = fmt((r.nominal or {}).get("speed_mps"))
+        print(f"{r.terrain:8s} {eop:>9s} {sop:>9s} {nom_e:>12s} {nom_s:>12s} "
+              f"{fmt_ratio(r.eop_ratio):>8s} {fmt_ratio(r.sop_ratio):>8s}")
+    matrix = result.matrix
+    for terrain in matrix.terrains:
+        own = matrix.own.get(terrain)
+        if own is not None:
+            best = ", ".join(design_label(b) for b in matrix.best(terrain)) or "-"
+            print(f"cross-evaluation on {terrain}: best {best}"
+                  + ("" if matrix.own_is_best(terrain) else f" (its own {design_label(own)} is not)"))
+    print(f"outputs in {result.out_dir}/ (open {result.out_dir / 'summary.md'})")
