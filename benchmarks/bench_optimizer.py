@@ -75,17 +75,21 @@ def main(argv: list[str] | None = None) -> int:
                 calls = {}
                 for r in result.records:
                     p = r.proposal
-                    calls[(p.get("kind"), p.get("q"), p.get("suggest_s"))] = p.get("suggest_s", 0.0)
-                suggest_s = sum(calls.values())
+                    calls[(p.get("kind"), p.get("q"), p.get("suggest_s"))] = (p.get("suggest_s", 0.0),
+                                                                               p.get("suggest_cpu_s", 0.0))
+                suggest_s = sum(v[0] for v in calls.values())
+                suggest_cpu_s = sum(v[1] for v in calls.values())
                 wall = result.engine.wall_s
                 row = {"terrain": terrain, "method": method, "seed": seed, "best": best,
                        "failed": len(result.records) - len(ok), "fell": sum(1 for r in result.records if r.fell),
                        "wall_s": wall, "trial_cpu_s": cpu, "trial_wall_s": trial_wall, "suggest_s": suggest_s,
+                       "suggest_cpu_s": suggest_cpu_s,
                        "workers": workers,
                        "nominal": (result.nominal_metrics or {}).get(config.objective_spec.metrics[0])}
                 runs.append(row)
                 print(f"{terrain:8s} {method:6s} seed {seed}: best {best:.5g}, wall {wall:6.1f} s, "
-                      f"trial CPU {cpu:6.1f} s, trial wall {trial_wall:6.1f} s, optimiser {suggest_s:5.1f} s, "
+                      f"trial CPU {cpu:6.1f} s, trial wall {trial_wall:6.1f} s, optimiser {suggest_s:5.1f} s "
+                      f"({suggest_cpu_s:5.1f} s CPU), "
                       f"{row['failed']} failed, {row['fell']} fell", flush=True)
 
     print("\n## Sample efficiency: best objective after", args.trials, "trials (median [min, max] over seeds)")
@@ -114,9 +118,11 @@ def main(argv: list[str] | None = None) -> int:
             def ratio(ideal: float, wall: float = r["wall_s"]) -> str:
                 return f"{wall / ideal:.2f}x" if ideal > 0.1 else "n/a"
 
+            cpu_bound = (r["trial_cpu_s"] + r["suggest_cpu_s"]) / max(r["trial_cpu_s"], 1e-9)
             print(f"  {r['terrain']:8s} seed {r['seed']}: wall {r['wall_s']:.1f} s, CPU/workers {ideal_cpu:.1f} s "
                   f"-> {ratio(ideal_cpu)}; trial wall/workers {ideal_wall:.1f} s -> {ratio(ideal_wall)}; "
-                  f"optimiser {r['suggest_s']:.1f} s")
+                  f"optimiser {r['suggest_s']:.1f} s wall, {r['suggest_cpu_s']:.1f} s CPU "
+                  f"(CPU-bound floor on {r['workers']} core(s): {cpu_bound:.2f}x)")
     print(f"\n# total {time.perf_counter() - started:.0f} s")
     if args.json:
         Path(args.json).write_text(json.dumps(runs, indent=2))

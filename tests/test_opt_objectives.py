@@ -57,3 +57,13 @@ def test_pareto_front_and_hypervolume():
 def test_knee_is_the_balanced_front_point():
     pts = [(1.0, 3.0), (2.0, 2.0), (3.0, 1.0), (0.5, 0.5)]
     assert knee_index(pts) == 1
+
+
+def test_the_low_tail_is_clipped_for_the_model_keeping_ranks():
+    from offboard.opt.objectives import clip_low_tail
+
+    values = [(0.05,), (0.06,), (0.07,), (0.08,), (-0.5,)]
+    clipped = clip_low_tail(values)
+    assert [v[0] for v in clipped] == pytest.approx([0.05, 0.06, 0.07, 0.08, 0.04])  # floor 0.06 - (0.08 - 0.06)
+    symmetric = [(0.0, 1.0), (1.0, 0.0), (0.5, 0.5)]
+    assert clip_low_tail(symmetric) == symmetric

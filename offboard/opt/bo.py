@@ -5,9 +5,10 @@
   ``max(5, min(2 d, N / 5))``: 14 for 7 parameters and 100 trials, 5 for 20 trials).
 - Model: ``SingleTaskGP`` on the unit-cube points (outcomes standardised by the model's default
   ``Standardize``; two outputs for ``pareto``). Failed trials enter at the worst value observed.
-  Hyperparameters are refitted (``fit_gpytorch_mll``) after ``max(refit_every, n / 5)`` new
-  observations and reused in between: a fit is the dearest step on a 2-core laptop whose cores
-  run the trials.
+  The model sees outcomes with their low tail clipped (``objectives.clip_low_tail``: falls keep
+  their rank, not their scale). Hyperparameters are refitted (``fit_gpytorch_mll``) after
+  ``max(refit_every, n / 5)`` new observations and reused in between: a fit is the dearest step
+  on a 2-core laptop whose cores run the trials.
 - Acquisition: ``qLogNoisyExpectedImprovement`` / ``qLogNoisyExpectedHypervolumeImprovement``
   (reference point from the objective) with the trials still running as ``X_pending``; all the
   slots free at once are filled jointly (q = their number).
@@ -17,6 +18,10 @@
   the limits as ``inequality_constraints`` switches BoTorch to SLSQP and polytope sampling, which
   cost 1-5 s per suggestion here, more than a trial.) Each candidate is checked against the linear
   form of the limits.
+- Cost: the acquisition settings (3 restarts from 128 raw samples, 64 QMC samples, 30 L-BFGS-B
+  iterations) are below BoTorch's tutorial values (10 / 512 / 128 / 200): on a 2-core laptop the
+  optimiser's CPU time is taken from the trials, and these settings roughly halve it (about 0.33 s
+  of CPU per batch of two instead of 0.58 s, measured in ``docs/notes/issue-7.md``).
 - Determinism: every suggestion seeds torch from (seed, first slot), so the same seed with one
   worker gives the same trials.
 
@@ -42,7 +47,7 @@ from botorch.optim.initializers import initialize_q_batch
 from botorch.sampling import SobolQMCNormalSampler
 from gpytorch.mlls import ExactMarginalLogLikelihood
 
-from .objectives import Objective, impute_failures
+from .objectives import Objective, clip_low_tail, impute_failures
 from .proposal import Suggestion
 from .runlog import TrialRecord
 from .space import (
@@ -73,8 +78,8 @@ class BoProposer:
     method = "bo"
 
     def __init__(self, objective: Objective, seed: int, budget: int, n_init: int | None = None, *,
-                 num_restarts: int = 4, raw_samples: int = 256, mc_samples: int = 128,
-                 maxiter: int = 40, refit_every: int = 4, min_train: int = 2) -> None:
+                 num_restarts: int = 3, raw_samples: int = 128, mc_samples: int = 64,
+                 maxiter: int = 30, refit_every: int = 4, min_train: int = 2) -> None:
         self.objective = objective
         self.seed = int(seed)
         self.n_init = initial_design_size(DIM, budget) if n_init is None else int(n_init)
@@ -104,7 +109,7 @@ class BoProposer:
         if sum(1 for y in self._y if y is not None) < self.min_train:
             return None
         X = torch.tensor([x for x, _ in rows], dtype=DTYPE)
-        Y = torch.tensor([y for _, y in rows], dtype=DTYPE)
+        Y = torch.tensor(clip_low_tail([y for _, y in rows]), dtype=DTYPE)
         return X, Y
 
     # -- suggestions ----------------------------------------------------------------------------

@@ -149,11 +149,11 @@ def run_trials(*, proposer: Proposer, evaluator: Callable[..., Mapping[str, Any]
         while todo and free >= min(batch, len(todo)):
             slots = todo[:min(batch, free)]
             pending = [it.suggestion.x for it in inflight.values()] + [it.suggestion.x for it in ready]
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.thread_time()
             suggestions = proposer.suggest(slots, pending)
-            suggest_s = time.perf_counter() - t0
+            timing = {"suggest_s": time.perf_counter() - t0, "suggest_cpu_s": time.thread_time() - c0}
             for slot, suggestion in zip(slots, suggestions):
-                suggestion = Suggestion(suggestion.x, {**suggestion.proposal, "suggest_s": suggest_s})
+                suggestion = Suggestion(suggestion.x, {**suggestion.proposal, **timing})
                 # An infeasible suggestion is a proposer bug: raising here spends no trial on it.
                 ready.append(_InFlight(slot, suggestion, unit_to_design(suggestion.x)))
                 todo.remove(slot)

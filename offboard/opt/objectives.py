@@ -130,3 +130,24 @@ def knee_index(points: Sequence[Sequence[float]]) -> int:
         return total
 
     return min(front, key=lambda i: (distance(i), i))
+
+
+def clip_low_tail(values: Sequence[Sequence[float]]) -> list[tuple[float, ...]]:
+    """Per objective, raise values below ``median - (best - median)`` to that floor (what the GP
+    is fitted to, not what is logged).
+
+    Falls and flips score far below the rest; left as they are, they set the scale of the GP's
+    standardised outcomes and flatten the region that matters, near the best. Clipping keeps
+    their rank (still the worst) while the model spends its resolution on the upper half, in
+    the spirit of Ax's winsorization. A tail no longer than the upper half is left untouched.
+    """
+    if not values:
+        return []
+    columns = list(zip(*values))
+    floors = []
+    for col in columns:
+        ordered = sorted(col)
+        mid = len(ordered) // 2
+        median = ordered[mid] if len(ordered) % 2 else 0.5 * (ordered[mid - 1] + ordered[mid])
+        floors.append(median - (ordered[-1] - median))
+    return [tuple(max(v, f) for v, f in zip(row, floors)) for row in values]
