@@ -11,6 +11,7 @@ COMMANDS = (
     "hil.commands.suite",
     "hil.commands.bus",
     "hil.commands.power",
+    "hil.commands.twin_check",
 )
 
 

@@ -1,4 +1,8 @@
-"""``rhex-hil bus --pty``: serve simulated XL-320s on a pseudo-terminal until SIGINT/SIGTERM."""
+"""``rhex-hil bus --pty``: serve simulated XL-320s on a pseudo-terminal until SIGINT/SIGTERM.
+
+With ``--twin`` the servos drive the MuJoCo MiniRHex (``hil.twin``); with ``--power-socket`` a simulated
+INA chip in the same process reads the bus's supply voltage and total current.
+"""
 
 from __future__ import annotations
 
@@ -51,6 +55,27 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="telemetry lines per second (default 100)")
     p.add_argument("--ignore-baud", action="store_true",
                    help="answer whatever baud rate the client set on the pty")
+    twin = p.add_argument_group("digital twin", "the servos drive the MuJoCo MiniRHex (see hil/twin.py)")
+    twin.add_argument("--twin", action="store_true",
+                      help="make the servos the actuators of the simulated robot of --design on --terrain; "
+                           "--seed seeds the terrain")
+    twin.add_argument("--design", default=None, metavar="FILE", help="with --twin: the design JSON ('-' for stdin)")
+    twin.add_argument("--terrain", default="flat", help="with --twin: flat, rough, stairs or ramp (default flat)")
+    twin.add_argument("--robot-config", default=None, metavar="FILE",
+                      help="with --twin: the robot's TOML config, for its servo IDs and zero offsets "
+                           "(default: the runtime's defaults, IDs 1-6 = legs 1-6)")
+    twin.add_argument("--no-hold", action="store_true",
+                      help="with --twin: run the physics from the start (default: the settled robot waits in "
+                           "its start pose until a servo's torque is first enabled)")
+    power = p.add_argument_group("power sensor", "a simulated INA chip reading this bus's supply")
+    power.add_argument("--power-socket", default=None, metavar="PATH",
+                       help="also serve a simulated power sensor on this Unix socket, reading the bus's supply "
+                            "voltage and total current (the robot opens CHIP:unix:PATH@ADDRESS)")
+    power.add_argument("--power-chip", choices=("ina219", "ina226", "ina260"), default="ina226",
+                       help="the simulated chip (default ina226)")
+    power.add_argument("--power-address", default="0x40", help="its I2C address (default 0x40)")
+    power.add_argument("--shunt-ohm", type=positive_float, default=None,
+                       help="its shunt (default 0.01 ohm, as the runtime assumes; not for the ina260)")
     p.set_defaults(func=run)
 
 
@@ -91,10 +116,78 @@ def build_bus(args: argparse.Namespace):
         eeprom["return_delay_time"] = args.return_delay_us // 2
     if args.wheel:
         eeprom["control_mode"] = 1
+    if args.twin:
+        return _build_twin(args, ids, faults, eeprom)
+    if args.design is not None or args.robot_config is not None or args.no_hold:
+        raise CliError("--design, --robot-config and --no-hold go with --twin")
     world = default_world(ids, initial_angles_rad=angles, supply_v=args.supply_v,
                           load=LoadModel(inertia_kg_m2=args.load_inertia, coulomb_nm=args.load_friction))
     return SimulatedBus(ids, world=world, realtime=args.realtime, faults=faults, seed=args.seed,
                         supply_v=args.supply_v, eeprom=eeprom)
+
+
+def _build_twin(args: argparse.Namespace, ids, faults, eeprom):
+    """The twin bus: the servos of the robot config drive the MuJoCo robot of ``--design``."""
+    from firmware_py.config import load_config
+    from firmware_py.errors import ConfigError
+    from hil.twin import TwinBus, TwinError, TwinWorld
+    from offboard.sim.terrains import TerrainError
+    from shared.design_io import read_design_arg
+
+    if args.design is None:
+        raise CliError("--twin needs --design FILE: the robot to simulate")
+    if args.initial_deg != "150" or args.load_inertia or args.load_friction:
+        raise CliError("--initial-deg, --load-inertia and --load-friction do not apply to --twin: "
+                       "the simulated robot sets where the legs start and what they carry")
+    if any(f.kind == "stuck" for f in faults):
+        raise CliError("--fault stuck does not apply to --twin: the simulated robot cannot jam a leg")
+    design = read_design_arg(args.design)
+    if design.morphology is None:
+        raise CliError(f"{args.design}: the design has no morphology section; the twin needs wheg lengths "
+                       "and thickness")
+    try:
+        config = load_config(args.robot_config)
+    except ConfigError as exc:
+        raise CliError(f"--robot-config: {exc}") from None
+    if sorted(ids) != sorted(config.servo_ids):
+        if args.ids != "1-6":
+            raise CliError(f"--ids {args.ids} are not the robot config's servo IDs "
+                           f"{','.join(map(str, config.servo_ids))}: with --twin the bus has one servo per leg")
+        ids = config.servo_ids
+    try:
+        world = TwinWorld.from_design(design, args.terrain, args.seed, config=config, supply_v=args.supply_v,
+                                      hold=not args.no_hold)
+        return TwinBus(world, ids, realtime=args.realtime, faults=faults, seed=args.seed, supply_v=args.supply_v,
+                       eeprom=eeprom)
+    except (TerrainError, TwinError) as exc:
+        raise CliError(str(exc)) from None
+
+
+def _power_server(args: argparse.Namespace, bus):
+    """The simulated INA chip on ``--power-socket``, reading ``bus``'s supply; None without the option."""
+    from firmware_py.power.registers import DEFAULT_SHUNT_OHM
+    from hil.commands.power import _address
+    from hil.power_server import PowerSimServer
+    from hil.power_sim import SimulatedIna
+
+    if args.power_socket is None:
+        if args.shunt_ohm is not None:
+            raise CliError("--shunt-ohm goes with --power-socket")
+        return None
+    try:
+        address = _address(args.power_address)
+    except argparse.ArgumentTypeError as exc:
+        raise CliError(f"--power-address: {exc}") from None
+    if args.power_chip == "ina260" and args.shunt_ohm is not None:
+        raise CliError("--shunt-ohm does not apply to the ina260: its 2 mOhm shunt is internal")
+
+    def supply() -> tuple[float, float]:
+        # Read without the bus lock: two floats the bus thread replaces whole, and a sensor that
+        # waited for a physics step would miss its own sampling deadline.
+        return bus.supply_voltage_v, bus.supply_current_a
+
+    chip = SimulatedIna(args.power_chip, args.shunt_ohm or DEFAULT_SHUNT_OHM, supply)
+    return PowerSimServer(args.power_socket, {address: chip})
 
 
 def run(args: argparse.Namespace) -> int:
@@ -103,6 +196,7 @@ def run(args: argparse.Namespace) -> int:
     if not args.pty:
         raise CliError("choose a transport: --pty (the only one so far)")
     bus = build_bus(args)
+    power = _power_server(args, bus)
     telemetry = None
     if args.telemetry == "-":
         telemetry = sys.stderr
@@ -119,11 +213,32 @@ def run(args: argparse.Namespace) -> int:
 
     signal.signal(signal.SIGTERM, stop)
     signal.signal(signal.SIGINT, stop)
+    if power is not None:
+        from hil.power_server import PowerServerError
+
+        try:
+            power.start()
+        except PowerServerError as exc:
+            server.close()
+            raise CliError(f"--power-socket: {exc}") from None
     print(f"BUS {server.path}", flush=True)
+    if power is not None:
+        print(f"POWER {power.path}", flush=True)
     try:
         server.serve_forever()
+    except _simulation_errors() as exc:
+        print(f"rhex-hil bus: the twin's simulation stopped: {exc}", file=sys.stderr, flush=True)
+        return 1
     finally:
         server.close()
+        if power is not None:
+            power.stop()
         if telemetry is not None and telemetry is not sys.stderr:
             telemetry.close()
     return 0
+
+
+def _simulation_errors() -> tuple[type[BaseException], ...]:
+    """What a twin's MuJoCo can raise mid-run (nothing to catch without the simulator loaded)."""
+    plant = sys.modules.get("offboard.sim.plant")
+    return (plant.SimulationError, plant.PlantError) if plant is not None else ()
