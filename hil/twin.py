@@ -13,7 +13,9 @@ MuJoCo steps whole 1 ms physics steps; the remainder of each advance is carried 
 simulated time never trails bus time by a step or more, and no time is lost. ``TwinBus`` times
 the stepping: how far behind the wall clock each advance finishes (``lag_s``), the share of real
 time stepping costs (``load``), and how many advances ended more than ``LATE_S`` behind, with a
-warning on standard error. The simulation's clock is never slowed down: when the computer cannot
+warning on standard error; and, on the bus side, the controller's timing: from each position sync
+read to the speed sync write that follows it (the runtime's sensing-to-actuation latency; the
+simulator's own trial has none), and between speed writes (the control period reached). The simulation's clock is never slowed down: when the computer cannot
 keep up, the robot sees late replies, and the counters say so.
 
 Start: ``TwinWorld.from_design`` starts the robot as ``evaluate``'s trial does (the home keyframe,
@@ -39,6 +41,8 @@ Telemetry: ``TwinBus.snapshot()`` adds a ``"twin"`` object to every bus telemetr
              "supply_current_a": 0.19,   # mean over the last hold (what the power sensor reads)
              "lag_s": 0.0003, "max_lag_s": 0.004, "late_advances": 0,
              "load": 0.09,               # stepping time / simulated time over the last second
+             "read_to_write_ms": [1.4, 2.9],   # p50, p99: position sync read to the speed sync write after it
+             "write_interval_ms": [5.0, 6.1],  # p50, p99: between speed sync writes (the control period)
              "holding": false,           # still waiting for the runtime to enable torque
              "terrain": "flat"}
 """
@@ -48,9 +52,12 @@ from __future__ import annotations
 import math
 import sys
 import time
+from collections import deque
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from typing import Any
 
+from firmware_py.xl320 import control_table as ct
+from firmware_py.xl320 import protocol as p
 from hil.bus_sim import SimulatedBus
 from hil.servo_physics import DEFAULT_AMBIENT_C, DEFAULT_SUPPLY_V, PlantCommand, ThermalModel
 from offboard.sim import scoring
@@ -68,6 +75,10 @@ WARN_INTERVAL_S = 2.0
 LOAD_WINDOW_S = 1.0
 #: The plant needs a positive supply; a brown-out fault to 0 V leaves this much.
 MIN_SUPPLY_V = 0.01
+#: Control timings kept for the telemetry's percentiles: the last second at 200 Hz.
+TIMING_WINDOW = 200
+PRESENT_POSITION = ct.register("present_position").address
+MOVING_SPEED = ct.register("moving_speed").address
 
 _IDLE = PlantCommand()
 
@@ -305,6 +316,10 @@ class TwinBus(SimulatedBus):
         self.load = 0.0
         self._window_cost = self._window_span = 0.0
         self._warned_at = -math.inf
+        self._last_position_read_s: float | None = None
+        self._last_speed_write_s: float | None = None
+        self._read_to_write_s: deque[float] = deque(maxlen=TIMING_WINDOW)
+        self._write_interval_s: deque[float] = deque(maxlen=TIMING_WINDOW)
         super().__init__(ids, world=world, **kwargs)
         self.twin: TwinWorld = world
 
@@ -344,11 +359,45 @@ class TwinBus(SimulatedBus):
                               f"({self.late_advances} late advances so far; stepping takes {self.load:.2f} of "
                               f"real time): the robot sees stale servo readings")
 
+    def _execute(self, packet: p.Instruction, t_s: float, line_baud: int | None) -> list[list]:
+        groups = super()._execute(packet, t_s, line_baud)
+        if packet.instruction in (p.Inst.SYNC_READ, p.Inst.SYNC_WRITE):
+            self._time_control(packet, t_s)
+        return groups
+
+    def _time_control(self, packet: p.Instruction, t_s: float) -> None:
+        """Bus-side timing of the controller: how old the positions are when the speeds they led to
+        arrive (read to write), and how often speeds arrive (the control period the robot reached)."""
+        try:
+            request = p.decode_request(packet)
+        except p.RequestError:
+            return
+        if isinstance(request, p.SyncRead) and request.address == PRESENT_POSITION:
+            self._last_position_read_s = t_s
+        elif isinstance(request, p.SyncWrite) and request.address == MOVING_SPEED:
+            if self._last_position_read_s is not None:
+                self._read_to_write_s.append(t_s - self._last_position_read_s)
+                self._last_position_read_s = None
+            if self._last_speed_write_s is not None:
+                self._write_interval_s.append(t_s - self._last_speed_write_s)
+            self._last_speed_write_s = t_s
+
     def snapshot(self) -> dict:
         with self.lock:
             out = super().snapshot()
             twin = self.twin.telemetry()
             twin.update(lag_s=round(self.lag_s, 6), max_lag_s=round(self.max_lag_s, 6),
-                        late_advances=self.late_advances, load=round(self.load, 4))
+                        late_advances=self.late_advances, load=round(self.load, 4),
+                        read_to_write_ms=_percentiles_ms(self._read_to_write_s),
+                        write_interval_ms=_percentiles_ms(self._write_interval_s))
             out["twin"] = twin
             return out
+
+
+def _percentiles_ms(values: Iterable[float]) -> list[float] | None:
+    """[p50, p99] in ms of the recent values, or None before there are any."""
+    ordered = sorted(values)
+    if not ordered:
+        return None
+    n = len(ordered)
+    return [round(1e3 * ordered[n // 2], 3), round(1e3 * ordered[min(n - 1, int(0.99 * n))], 3)]

@@ -122,6 +122,8 @@ def window(samples: Sequence[dict[str, Any]], start_mono_s: float, end_mono_s: f
     inside = [s for s in samples if start_mono_s <= s["mono_s"] <= end_mono_s] or [samples[-1]]
     late = [s["twin"]["late_advances"] for s in inside]
     tilts = [math.degrees(scoring.tilt_rad(quat_to_rot(s["twin"]["quat"]), (0.0, 0.0, 1.0))) for s in inside]
+    read_to_write = [s["twin"]["read_to_write_ms"] for s in inside if s["twin"].get("read_to_write_ms")]
+    intervals = [s["twin"]["write_interval_ms"] for s in inside if s["twin"].get("write_interval_ms")]
     return {
         "progress_m": translation[0],
         "lateral_drift_m": translation[1],
@@ -133,7 +135,17 @@ def window(samples: Sequence[dict[str, Any]], start_mono_s: float, end_mono_s: f
         "stepping_load_max": max(s["twin"]["load"] for s in inside),
         "max_tilt_deg": max(tilts),
         "telemetry_lines": len(inside),
+        # Per telemetry line the last second's p50 and p99; over the window their median and worst.
+        "read_to_write_p50_ms": _median([v[0] for v in read_to_write]),
+        "read_to_write_p99_ms": max((v[1] for v in read_to_write), default=None),
+        "control_period_p50_ms": _median([v[0] for v in intervals]),
+        "control_period_p99_ms": max((v[1] for v in intervals), default=None),
     }
+
+
+def _median(values: Sequence[float]) -> float | None:
+    ordered = sorted(values)
+    return ordered[len(ordered) // 2] if ordered else None
 
 
 # --- the simulator's references ---------------------------------------------------------------

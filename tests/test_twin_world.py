@@ -246,3 +246,15 @@ def test_a_stuck_fault_is_refused_and_servos_cannot_be_advanced_alone(free_bus):
     servo.set_stuck(False)
     with pytest.raises(TwinError, match="advance its TwinWorld"):
         servo.advance(0.01, 0.5, True)
+
+
+def test_the_bus_measures_the_controllers_read_to_write_latency_and_period(free_bus, clock):
+    wheel_mode_torque_on(free_bus)
+    for _ in range(20):
+        positions_raw(free_bus)
+        clock.t += 0.0015
+        speeds(free_bus, dict.fromkeys(range(1, 7), 0.1))
+        clock.t += 0.0035
+    twin = free_bus.snapshot()["twin"]
+    assert twin["read_to_write_ms"] == pytest.approx([1.5, 1.5], abs=1e-3)
+    assert twin["write_interval_ms"] == pytest.approx([5.0, 5.0], abs=1e-3)

@@ -75,6 +75,10 @@ def _print_human(result: dict) -> None:
     print(f"  runtime energy / simulated energy {d['runtime_energy_over_sim_energy']:.4f}; twin lag up to "
           f"{d['max_lag_ms']:.1f} ms, {d['late_advances']} late advances; loop {loop['rate_reached_hz']} Hz, "
           f"{loop['overruns']} overruns")
+    if d.get("read_to_write_p50_ms") is not None:
+        print(f"  on the bus: position read to speed write p50 {d['read_to_write_p50_ms']:.2f} ms (p99 "
+              f"{d['read_to_write_p99_ms']:.2f}), control period p50 {d['control_period_p50_ms']:.2f} ms (p99 "
+              f"{d['control_period_p99_ms']:.2f})")
     if "ratio_to_steady" in result:
         print(f"  ratio to the simulator's steady walking {result['ratio_to_steady']:.4f}")
     verdict = "PASS" if result["passed"] else "FAIL"
