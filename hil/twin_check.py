@@ -36,6 +36,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+from firmware_py.errors import RobotError
 from hil.suite.harness import SimulatedHardware, module_cmd, start_robot, start_service
 from offboard.sim import scoring
 from shared.schema import Design
@@ -173,14 +174,12 @@ def _summary(metrics: dict[str, Any]) -> dict[str, Any]:
 
 # --- the run ----------------------------------------------------------------------------------
 
-def robot_config_text(design: Design, start_ramp_s: float | None = None) -> str:
-    """The robot's TOML: the defaults, with the design's whegs installed."""
+def robot_config_text(design: Design) -> str:
+    """The robot's TOML: the defaults, with the design's whegs installed (and a tolerant bus)."""
     m = design.require_morphology()
     lines = ["[loop]", f"max_bus_failures = {MAX_BUS_FAILURES}", "",
              "[whegs]", f"front_wheg_length_mm = {m.front_wheg_length_mm!r}",
              f"back_wheg_length_mm = {m.back_wheg_length_mm!r}", f"wheg_thickness_mm = {m.wheg_thickness_mm!r}", ""]
-    if start_ramp_s is not None:
-        lines += ["[gait]", f"start_ramp_s = {start_ramp_s!r}", ""]
     return "\n".join(lines)
 
 
@@ -254,8 +253,12 @@ def run_check(design: Design, design_path: str | os.PathLike[str], workdir: Path
         progress(f"twin-check: rhex-codesign trial --seconds {seconds:g}")
         trial, answered_s = _timed_trial(robot.link, seconds, timeout_s=seconds + 30.0)
         status = robot.status()
-    except RuntimeError as exc:  # the harness: a service that did not start
-        raise TwinCheckError(str(exc)) from exc
+    except TwinCheckError:
+        raise
+    except (RuntimeError, AssertionError, OSError, RobotError) as exc:
+        # The harness: a service that did not start, a robot that never reached its mode, a link
+        # that did not answer.
+        raise TwinCheckError(f"{type(exc).__name__}: {exc}") from exc
     finally:
         if robot is not None:
             robot.service.stop()

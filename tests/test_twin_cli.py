@@ -125,3 +125,42 @@ def test_bad_twin_check_arguments_are_one_line_errors(args, message):
                             text=True, timeout=60)
     assert result.returncode == 2, result.stderr
     assert message in result.stderr and len(result.stderr.strip().splitlines()) == 1, result.stderr
+
+
+def _fake_result(ratio: float) -> dict:
+    metrics = {"efficiency_m_per_j": 0.065 * ratio, "speed_mps": 0.086, "mean_power_w": 1.32}
+    return {"design": "nominal", "terrain": "flat", "seed": 0, "seconds": 10.0, "start": "rest",
+            "twin": metrics, "evaluate": {**metrics, "efficiency_m_per_j": 0.065, "fell": False},
+            "ratio": ratio, "tolerance": 0.10, "passed": abs(ratio - 1.0) <= 0.10,
+            "diagnostics": {"runtime_energy_over_sim_energy": 0.99, "max_lag_ms": 45.0, "late_advances": 300,
+                            "sim_time_s": 10.0, "faults_during_trial": [], "read_to_write_p50_ms": 1.4,
+                            "read_to_write_p99_ms": 9.0, "control_period_p50_ms": 5.0, "control_period_p99_ms": 12.0,
+                            "loop": {"rate_reached_hz": 199.5, "overruns": 12}}}
+
+
+def test_twin_check_exit_status_and_verdict_follow_the_ratio(monkeypatch, capsys):
+    from hil import twin_check
+    from hil.cli import main
+
+    monkeypatch.setattr(twin_check, "run_check", lambda *a, **k: _fake_result(1.15))
+    assert main(["twin-check", NOMINAL]) == 1
+    out, err = capsys.readouterr()
+    assert "FAIL" in out and "ratio 1.1500" in out
+    assert "fell behind the wall clock" in err  # 45 ms of lag is said out loud
+    monkeypatch.setattr(twin_check, "run_check", lambda *a, **k: _fake_result(0.97))
+    assert main(["twin-check", NOMINAL, "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["passed"] and result["warnings"]
+
+
+def test_twin_check_that_cannot_run_exits_4_with_one_line(monkeypatch, capsys):
+    from hil import twin_check
+    from hil.cli import main
+
+    def broken(*args, **kwargs):
+        raise twin_check.TwinCheckError("rhex-codesign push failed (exit 3): refused")
+
+    monkeypatch.setattr(twin_check, "run_check", broken)
+    assert main(["twin-check", NOMINAL]) == 4
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["rhex-hil twin-check: could not run the check: rhex-codesign push failed (exit 3): refused"]
