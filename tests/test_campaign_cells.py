@@ -127,3 +127,15 @@ def test_settings_are_checked_and_round_trip():
                          ({"trials": 0}, "trials must be"), ({"method": "grid"}, "unknown method")]:
         with pytest.raises(CampaignSettingsError, match=message):
             CampaignConfig(**bad)
+
+
+def test_a_design_that_slid_back_has_no_ratio_and_says_so():
+    cells = {("eop-flat", "ramp"): _stats("eop-flat", "ramp", -0.15, fell=1),
+             ("eop-ramp", "ramp"): _stats("eop-ramp", "ramp", 0.06), ("nominal", "ramp"): _stats("nominal", "ramp", 0.005)}
+    matrix = CrossMatrix(("eop-flat", "eop-ramp", "nominal"), ("ramp",), "efficiency_m_per_j", {"ramp": "eop-ramp"},
+                         cells)
+    assert matrix.went_back("eop-flat", "ramp") and matrix.ratio("eop-flat", "ramp") is None
+    assert matrix.ratio("eop-ramp", "ramp") == pytest.approx(12.0) and matrix.own_is_best("ramp")
+    assert "| EOP flat | -0.15 (slid back) fell 1/1 |" in "\n".join(matrix_markdown(matrix))
+    texts = [t.get_text() for t in heatmap_figure(matrix).axes[0].texts]
+    assert "-0.15\nslid back fell 1/1" in texts and "0.06\n12.00x" in texts

@@ -279,3 +279,29 @@ def test_a_study_whose_trials_all_fail_exits_1_and_the_rest_is_written(tmp_path,
     assert (out / "summary.md").exists() and "No design from: efficiency-flat" in (out / "summary.md").read_text()
     row = _csv(out / "summary.csv")[0]
     assert row["eop_efficiency_m_per_j"] == "" and row["nominal_efficiency_m_per_j"] == ""
+
+
+def test_a_campaign_runs_its_trials_and_cells_on_a_dask_scheduler(tmp_path, capsys):
+    distributed = pytest.importorskip("distributed")
+    out = tmp_path / "c"
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False, protocol="tcp://",
+                                  host="127.0.0.1", dashboard_address=None) as cluster:
+        assert campaign("--evaluator", SYNTHETIC, "--method", "random", "--trials", "3", "--terrains", "flat",
+                        "rough", "--no-export", "--out", str(out), "--scheduler", cluster.scheduler_address) == 0
+    for study in ("efficiency-flat", "speed-rough"):
+        summary = json.loads((out / "studies" / study / "summary.json").read_text())
+        assert summary["executor"].startswith(f"Dask cluster at {cluster.scheduler_address}")
+    cells, _, _ = read_cells(out / "crosseval.jsonl")
+    assert len(cells) == 3 * 4 and all(c.ok for c in cells)
+    assert all(c.worker.count(":") >= 2 for c in cells)   # host:pid:thread, the Dask worker's threads
+
+
+def test_an_unreachable_scheduler_is_one_line_and_leaves_no_folder(tmp_path, capsys, monkeypatch):
+    from offboard.opt import executors
+
+    monkeypatch.setattr(executors, "DASK_CONNECT_TIMEOUT_S", 0.5)
+    assert campaign("--evaluator", SYNTHETIC, "--method", "random", "--trials", "2", "--terrains", "flat",
+                    "--out", str(tmp_path / "x"), "--scheduler", "tcp://127.0.0.1:9") == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "cannot reach the Dask scheduler at tcp://127.0.0.1:9" in err[0]
+    assert not (tmp_path / "x").exists()

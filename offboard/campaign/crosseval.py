@@ -197,11 +197,17 @@ class CrossMatrix:
         return None if stats is None else stats.mean[metric or self.metric]
 
     def ratio(self, design: str, terrain: str) -> float | None:
-        """This design's value over the nominal's on the terrain."""
+        """This design's value over the nominal's on the terrain; None where either is missing or not
+        positive (a robot that slid back has a negative efficiency: a ratio would mean nothing)."""
         value, nominal = self.value(design, terrain), self.value(NOMINAL, terrain)
-        if value is None or not nominal:
+        if value is None or nominal is None or value <= 0 or nominal <= 0:
             return None
         return value / nominal
+
+    def went_back(self, design: str, terrain: str) -> bool:
+        """Whether the design's mean progress on the terrain was not forward (value <= 0)."""
+        value = self.value(design, terrain)
+        return value is not None and value <= 0
 
     def best(self, terrain: str) -> tuple[str, ...]:
         """The rows with the highest value on the terrain (several on an exact tie)."""

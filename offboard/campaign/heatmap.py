@@ -5,7 +5,8 @@ a cell is its design's value over the nominal's on that terrain (log scale, 1x i
 text in it is the value itself with that ratio. Each terrain's best design gets a solid black box
 (gid ``best:DESIGN:TERRAIN``), each terrain's own design a dashed box (gid ``own:DESIGN:TERRAIN``):
 where the two coincide, the design optimised for the terrain is the best on it (the paper's
-specialisation result).
+specialisation result). A design whose mean progress was not forward (slid back down the ramp)
+has no ratio: it gets the worst colour and says so.
 """
 
 from __future__ import annotations
@@ -36,10 +37,14 @@ def heatmap_figure(matrix: CrossMatrix) -> Any:
     for i, design in enumerate(matrix.designs):
         for j, terrain in enumerate(matrix.terrains):
             ratio = matrix.ratio(design, terrain)
-            if ratio is not None and ratio > 0:
+            if ratio is not None:
                 logs[i, j] = math.log2(ratio)
     finite = np.abs(logs[np.isfinite(logs)])
     span = max(0.25, float(finite.max()) if finite.size else 0.25)
+    for i, design in enumerate(matrix.designs):
+        for j, terrain in enumerate(matrix.terrains):
+            if matrix.went_back(design, terrain):
+                logs[i, j] = -span  # no forward progress: the worst colour
     fig, ax = plt.subplots(figsize=(1.9 * cols + 2.2, 0.62 * rows + 1.9), dpi=110)
     cmap = plt.get_cmap("RdYlGn").with_extremes(bad="0.85")
     image = ax.imshow(np.ma.masked_invalid(logs), cmap=cmap, norm=TwoSlopeNorm(0.0, -span, span), aspect="auto")
@@ -48,7 +53,9 @@ def heatmap_figure(matrix: CrossMatrix) -> Any:
             value = matrix.value(design, terrain)
             stats = matrix.cells[(design, terrain)]
             text = fmt(value, 3)
-            if value is not None:
+            if matrix.went_back(design, terrain):
+                text += "\nslid back"
+            elif value is not None:
                 text += f"\n{fmt_ratio(matrix.ratio(design, terrain))}"
             if stats.fell:
                 text += f" fell {stats.fell}/{stats.ok}"
@@ -73,7 +80,8 @@ def heatmap_figure(matrix: CrossMatrix) -> Any:
     ax.set_title(f"Cross-evaluation: {label}, mean over seeds\nown design best on {won} of {owned} terrain(s) "
                  "(solid box: best on the terrain; dashed: its own design)", fontsize=9)
     bar = fig.colorbar(image, ax=ax, fraction=0.05, pad=0.03)
-    ratios = [r for r in TICK_RATIOS if abs(math.log2(r)) <= span]
+    # Fine ticks for a narrow range, powers of two for a wide one.
+    ratios = [r for r in TICK_RATIOS if abs(math.log2(r)) <= span and (span <= 1.5 or math.log2(r).is_integer())]
     bar.set_ticks([math.log2(r) for r in ratios], labels=[f"{r:g}x" for r in ratios])
     bar.set_label("ratio to nominal on the terrain", fontsize=8)
     fig.tight_layout()

@@ -165,6 +165,9 @@ def run_campaign(config: CampaignConfig, out_dir: str | Path, *, resume: bool = 
     for spec in specs[:len(config.terrains)]:
         check_terrain(spec.config)
     seeded = seeded_terrains(config.evaluator, config.terrains)
+    if scheduler and not executor_kind:
+        with _handle(workers, scheduler, None):
+            pass  # an unreachable scheduler is said before any folder is made
     prepare(out, config, resume)
     start_unix, start = time.time(), time.perf_counter()
     _log_session(out, {"event": "start", "unix": start_unix, "resume": bool(resume), "trials": config.trials})

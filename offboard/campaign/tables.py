@@ -142,7 +142,9 @@ def matrix_markdown(matrix: CrossMatrix, digits: int = 4) -> list[str]:
             value = matrix.value(design, terrain)
             stats = matrix.cells[(design, terrain)]
             text = fmt(value, digits)
-            if value is not None and design != NOMINAL:
+            if matrix.went_back(design, terrain):
+                text += " (slid back)"
+            elif value is not None and design != NOMINAL:
                 text += f" ({fmt_ratio(matrix.ratio(design, terrain))})"
             if stats.fell:
                 text += f" fell {stats.fell}/{stats.ok}"
