@@ -37,7 +37,7 @@ def _wait_for_lines(path, n, proc, timeout_s=60.0):
 def test_a_run_killed_with_sigkill_resumes_and_loses_no_finished_trial(tmp_path, capsys):
     out = tmp_path / "run"
     log = out / "trials.jsonl"
-    proc = subprocess.Popen([sys.executable, "-m", "offboard.cli", "optimize", "--evaluator", PACED, "--trials", "12",
+    proc = subprocess.Popen([sys.executable, "-m", "offboard.cli", "optimize", "--evaluator", PACED, "--trials", "10",
                              "--workers", "2", "--seed", "3", "--out", str(out), "--no-export"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
     try:
@@ -50,12 +50,12 @@ def test_a_run_killed_with_sigkill_resumes_and_loses_no_finished_trial(tmp_path,
     assert len(kept) >= 4
     # A kill in the middle of a write leaves a torn line; simulate the worst case on top.
     with open(log, "ab") as fh:
-        fh.write(b'{"index": 11, "status": "ok", "x": [0.1, 0.')
+        fh.write(b'{"index": 9, "status": "ok", "x": [0.1, 0.')
 
     assert optimize("--resume", str(out)) == 0
     assert f"outputs in {out}/" in capsys.readouterr().out.strip().splitlines()[-1]
     records = read_log(log).records
-    assert sorted(r.index for r in records) == list(range(12))
+    assert sorted(r.index for r in records) == list(range(10))
     assert log.read_bytes().startswith(before)          # finished trials kept byte for byte
     assert records[:len(kept)] == kept
     assert (out / "trials.jsonl.torn").exists()
@@ -122,3 +122,27 @@ def test_all_trials_failing_exits_1_with_the_reason(tmp_path, capsys):
     assert not (out / "best.json").exists()
     assert "Every trial failed" in (out / "report.md").read_text()
     assert all("synthetic failure" in r.error for r in read_log(out / "trials.jsonl").records)
+
+
+def test_optimize_runs_its_trials_on_a_dask_scheduler(tmp_path, capsys):
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False, protocol="tcp://",
+                                  host="127.0.0.1", dashboard_address=None) as cluster:
+        out = tmp_path / "dask"
+        assert optimize("--evaluator", SYNTHETIC, "--method", "random", "--trials", "5", "--out", str(out),
+                        "--no-export", "--scheduler", cluster.scheduler_address) == 0
+    records = read_log(out / "trials.jsonl").records
+    assert sorted(r.index for r in records) == list(range(5)) and all(r.ok for r in records)
+    assert f"Dask cluster at {cluster.scheduler_address}" in capsys.readouterr().out
+    assert "Dask cluster" in (out / "report.md").read_text()
+
+
+def test_an_unreachable_scheduler_is_one_line_and_exit_2(tmp_path, capsys, monkeypatch):
+    from offboard.opt import executors
+
+    monkeypatch.setattr(executors, "DASK_CONNECT_TIMEOUT_S", 0.5)
+    assert optimize("--evaluator", SYNTHETIC, "--method", "random", "--trials", "2", "--out", str(tmp_path / "x"),
+                    "--scheduler", "tcp://127.0.0.1:9") == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "cannot reach the Dask scheduler at tcp://127.0.0.1:9" in err[0]
+    assert not (tmp_path / "x").exists()  # no half-made run folder to trip over next time

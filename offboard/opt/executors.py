@@ -47,7 +47,7 @@ class ExecutorHandle:
     """An open executor, how many trials it runs at once, and how to replace a broken one."""
 
     def __init__(self, kind: str, workers: int | None = None, scheduler: str | None = None,
-                 connect_timeout_s: float = DASK_CONNECT_TIMEOUT_S) -> None:
+                 connect_timeout_s: float | None = None) -> None:
         if kind not in ("process", "dask", "inline"):
             raise ValueError(f"unknown executor kind {kind!r}")
         if workers is not None and workers < 1:
@@ -64,7 +64,8 @@ class ExecutorHandle:
             self.executor = InlineExecutor()
             self.description = "inline (this process)"
         else:
-            self._open_dask(scheduler, workers, connect_timeout_s)
+            self._open_dask(scheduler, workers,
+                            DASK_CONNECT_TIMEOUT_S if connect_timeout_s is None else connect_timeout_s)
 
     def _new_pool(self) -> ProcessPoolExecutor:
         return ProcessPoolExecutor(max_workers=self.capacity, mp_context=multiprocessing.get_context("spawn"),

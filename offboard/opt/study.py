@@ -233,7 +233,18 @@ def run_study(config: StudyConfig, out_dir: str | Path, *, resume: bool = False,
     out = Path(out_dir)
     evaluator = load_evaluator(config.evaluator)
     check_terrain(config)
-    config = prepare(out, config, resume)
+    if resume:
+        read_config(out)  # nothing to resume is said before connecting anywhere
+    # The executor first: an unreachable scheduler must not leave a half-made run folder behind.
+    if executor_kind:
+        handle = ExecutorHandle(executor_kind, workers=workers, scheduler=scheduler)
+    else:
+        handle = open_executor(workers=workers, scheduler=scheduler)
+    try:
+        config = prepare(out, config, resume)
+    except BaseException:
+        handle.close(cancel=True)
+        raise
     objective = config.objective_spec
     if config.method == "bo":
         import torch
@@ -243,27 +254,22 @@ def run_study(config: StudyConfig, out_dir: str | Path, *, resume: bool = False,
     options = dict(proposer_options or {})
     if config.method == "bo" and config.n_init is not None:
         options.setdefault("n_init", config.n_init)
-    with RunLog(out / LOG_FILE) as log:
+    with handle, RunLog(out / LOG_FILE) as log:
         proposer = make_proposer(config.method, objective, config.seed, config.trials, history=log.records,
                                  **options)
-        if executor_kind:
-            handle = ExecutorHandle(executor_kind, workers=workers, scheduler=scheduler)
-        else:
-            handle = open_executor(workers=workers, scheduler=scheduler)
-        with handle:
-            progress = None
-            if show_progress:
-                progress = Progress(objective, config.trials, log.records, stream=stream,
-                                    label=f"{config.method} {config.objective} {config.terrain}")
-            try:
-                engine = run_trials(proposer=proposer, evaluator=evaluator, trial_kwargs=config.trial_kwargs(),
-                                    budget=config.trials, handle=handle, log=log, objective=objective,
-                                    progress=progress, **dict(engine_options or {}))
-            finally:
-                if progress is not None:
-                    progress.close()
-            nominal = evaluate_nominal(out, config, handle, evaluator)
-            description = handle.description
+        progress = None
+        if show_progress:
+            progress = Progress(objective, config.trials, log.records, stream=stream,
+                                label=f"{config.method} {config.objective} {config.terrain}")
+        try:
+            engine = run_trials(proposer=proposer, evaluator=evaluator, trial_kwargs=config.trial_kwargs(),
+                                budget=config.trials, handle=handle, log=log, objective=objective,
+                                progress=progress, **dict(engine_options or {}))
+        finally:
+            if progress is not None:
+                progress.close()
+        nominal = evaluate_nominal(out, config, handle, evaluator)
+        description = handle.description
         records = tuple(log.records)
     outputs, best = write_outputs(out, config, records, nominal, engine, description, export=export)
     return StudyResult(out, config, records, engine, outputs, best, nominal, description)
