@@ -175,11 +175,11 @@ def main(argv: list[str] | None = None) -> int:
             def ratio(ideal: float, wall: float = r["wall_s"]) -> str:
                 return f"{wall / ideal:.2f}x" if ideal > 0.1 else "n/a"
 
-            cpu_bound = (r["trial_cpu_s"] + r["suggest_cpu_s"]) / max(r["trial_cpu_s"], 1e-9)
+            cpu_bound = (r["trial_cpu_s"] + r["suggest_cpu_s"]) / r["trial_cpu_s"] if r["trial_cpu_s"] > 0.1 else 0.0
             print(f"  {r['terrain']:8s} seed {r['seed']}: wall {r['wall_s']:.1f} s, CPU/workers {ideal_cpu:.1f} s "
                   f"-> {ratio(ideal_cpu)}; trial wall/workers {ideal_wall:.1f} s -> {ratio(ideal_wall)}; "
                   f"optimiser {r['suggest_s']:.1f} s wall, {r['suggest_cpu_s']:.1f} s CPU "
-                  f"(CPU-bound floor with workers = cores: {cpu_bound:.2f}x)")
+                  f"(CPU-bound floor with workers = cores: {f'{cpu_bound:.2f}x' if cpu_bound else 'n/a'})")
     print(f"\n# total {time.perf_counter() - started:.0f} s")
     if args.json:
         Path(args.json).write_text(json.dumps(runs, indent=2))

@@ -13,6 +13,18 @@ from offboard.opt.runlog import RunLog
 from offboard.opt.synthetic import HARTMANN6_MAX, flaky_trial, hartmann_trial
 from shared.schema import check_design_dict
 
+
+@pytest.fixture(autouse=True)
+def _one_torch_thread():
+    # As in a real run (study.run_study): on a 2-core machine extra threads only contend.
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
 #: Cheaper acquisition optimisation than the defaults, so the suite stays fast; still BoTorch's.
 FAST = {"num_restarts": 2, "raw_samples": 64, "mc_samples": 32, "maxiter": 20}
 

@@ -45,6 +45,10 @@ def _json_safe(value: Any) -> Any:
     return str(value)
 
 
+#: Public name of the JSON sanitiser (metrics from any evaluator -> plain JSON types).
+json_safe = _json_safe
+
+
 @dataclass(frozen=True)
 class TrialRecord:
     """One finished trial. ``x`` is the unit-cube point; ``objective`` is None for a failure."""
