@@ -20,7 +20,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from offboard.opt.runlog import _json_safe
+from offboard.opt.runlog import json_safe
 from shared.schema import Design
 
 from .errors import CellLogError
@@ -71,9 +71,9 @@ class CellRecord:
         return bool(self.metrics and self.metrics.get("fell"))
 
     def to_dict(self) -> dict[str, Any]:
-        return {"key": self.key, "design_name": self.design_name, "design": _json_safe(self.design),
+        return {"key": self.key, "design_name": self.design_name, "design": json_safe(self.design),
                 "terrain": self.terrain, "seed": self.seed,
-                "metrics": _json_safe(self.metrics) if self.metrics is not None else None,
+                "metrics": json_safe(self.metrics) if self.metrics is not None else None,
                 "error": self.error, "wall_s": self.wall_s, "cpu_s": self.cpu_s, "worker": self.worker,
                 "finished_unix": self.finished_unix}
 

@@ -31,7 +31,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from offboard.opt.executors import ExecutorHandle, open_executor
-from offboard.opt.runlog import TrialRecord, _json_safe, read_log
+from offboard.opt.runlog import TrialRecord, json_safe, read_log
 from offboard.opt.study import (
     LOG_FILE,
     RUN_FILE,
@@ -102,7 +102,7 @@ def study_state(folder: Path, config: StudyConfig) -> str:
         nominal = json.loads((folder / "nominal.json").read_text())
     except (OSError, ValueError):
         return STATE_PARTIAL
-    if not isinstance(summary, dict) or summary.get("config") != _json_safe(config.to_dict()):
+    if not isinstance(summary, dict) or summary.get("config") != json_safe(config.to_dict()):
         return STATE_PARTIAL
     records = read_log(folder / LOG_FILE).records
     if not {r.index for r in records} >= set(range(config.trials)) or summary.get("trials") != len(records):
@@ -124,7 +124,7 @@ def _finished_outcome(spec: StudySpec, folder: Path) -> StudyOutcome:
 def _log_session(out: Path, entry: Mapping[str, Any]) -> None:
     fd = os.open(out / SESSIONS_FILE, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
     try:
-        os.write(fd, (json.dumps(_json_safe(entry), separators=(",", ":")) + "\n").encode())
+        os.write(fd, (json.dumps(json_safe(entry), separators=(",", ":")) + "\n").encode())
         os.fsync(fd)
     finally:
         os.close(fd)
@@ -253,7 +253,7 @@ def write_designs(out: Path, config: CampaignConfig, outcomes: Sequence[StudyOut
         meta: dict[str, Any] = {
             "name": f"{role} {o.spec.terrain}: best {o.spec.objective} on {o.spec.terrain}",
             "source": "rhex-codesign campaign", "role": role, "study": f"{STUDIES_DIR}/{o.spec.name}",
-            "nominal_metrics": _json_safe(o.nominal)}
+            "nominal_metrics": json_safe(o.nominal)}
         if name in matrix.designs:
             meta["crosseval"] = {t: {"seeds": list(matrix.cells[(name, t)].seeds),
                                      **{k: v for k, v in matrix.cells[(name, t)].mean.items()},
@@ -261,7 +261,7 @@ def write_designs(out: Path, config: CampaignConfig, outcomes: Sequence[StudyOut
                                  for t in matrix.terrains}
         path = folder / f"{name}.json"
         tmp = path.with_name(path.name + ".tmp")
-        tmp.write_text(design.with_meta(**_json_safe(meta)).to_json() + "\n")
+        tmp.write_text(design.with_meta(**json_safe(meta)).to_json() + "\n")
         os.replace(tmp, path)
         paths[name] = path
         if export:
@@ -327,6 +327,6 @@ def write_outputs(result: CampaignResult, seeds: Mapping[str, Sequence[int]]) ->
         - len([s for s in sessions if s.get("event") == "end"]),
         "missing_designs": result.missing,
     }
-    write_json_atomic(out / "campaign_summary.json", _json_safe(machine))
+    write_json_atomic(out / "campaign_summary.json", json_safe(machine))
     outputs["campaign_summary"] = out / "campaign_summary.json"
     return outputs
