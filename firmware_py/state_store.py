@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from firmware_py.errors import RobotError
+from shared import durable
 from shared.schema import Design, DesignError, design_from_dict, nominal_design
 
 STORE_ID = "rhex-state/1"
@@ -33,27 +34,9 @@ class StateStoreError(RobotError, OSError):
 
 def atomic_write(path: Path, data: bytes) -> None:
     """Replace ``path`` with ``data`` so that a crash leaves the old or the new content, nothing else."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
-        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
-        try:
-            view = memoryview(data)
-            while view:
-                view = view[os.write(fd, view):]
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-        os.replace(tmp, path)
-        dir_fd = os.open(path.parent, os.O_RDONLY)
-        try:
-            os.fsync(dir_fd)
-        finally:
-            os.close(dir_fd)
+        durable.atomic_write(path, data, mode=0o600)
     except OSError as exc:
-        try:
-            tmp.unlink()
-        except OSError:
-            pass
         raise StateStoreError(f"cannot write {path}: {exc.strerror or exc}") from exc
 
 

@@ -14,13 +14,13 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import os
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from offboard.opt.runlog import json_safe
+from shared.durable import AppendLog, Lines, read_lines
 from shared.schema import Design
 
 from .errors import CellLogError
@@ -101,21 +101,19 @@ class CellRecord:
 
 def read_cells(path: str | Path) -> tuple[list[CellRecord], int, bytes]:
     """(records of the complete lines, bytes up to the last newline, the torn tail after it)."""
-    path = Path(path)
-    try:
-        data = path.read_bytes()
-    except FileNotFoundError:
-        return [], 0, b""
-    cut = data.rfind(b"\n") + 1
+    records, lines = _parse(Path(path))
+    return records, lines.good_bytes, lines.torn_tail
+
+
+def _parse(path: Path) -> tuple[list[CellRecord], Lines]:
+    lines = read_lines(path)
     records = []
-    for number, raw in enumerate(data[:cut].split(b"\n")[:-1], start=1):
-        if not raw.strip():
-            continue
+    for number, raw in lines.numbered:
         try:
             records.append(CellRecord.from_dict(json.loads(raw)))
         except (ValueError, UnicodeDecodeError) as exc:
             raise CellLogError(f"{path}:{number}: not a cross-evaluation cell: {exc}") from exc
-    return records, cut, data[cut:]
+    return records, lines
 
 
 class CellLog:
@@ -123,28 +121,19 @@ class CellLog:
 
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
-        records, good, torn = read_cells(self.path)
-        if torn:
-            with open(self.path.with_name(self.path.name + ".torn"), "ab") as aside:
-                aside.write(torn + b"\n")
-            os.truncate(self.path, good)
-        self.torn_bytes = len(torn)
+        records, lines = _parse(self.path)
+        self._file = AppendLog(self.path, lines)
+        self.torn_bytes = self._file.torn_bytes
         self.cells: dict[str, CellRecord] = {r.key: r for r in records}
-        self._fd: int | None = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
 
     def append(self, record: CellRecord) -> None:
-        if self._fd is None:
+        if self._file.closed:
             raise CellLogError(f"{self.path}: log is closed")
-        view = memoryview((json.dumps(record.to_dict(), allow_nan=False, separators=(",", ":")) + "\n").encode())
-        while view:
-            view = view[os.write(self._fd, view):]
-        os.fsync(self._fd)
+        self._file.append(json.dumps(record.to_dict(), allow_nan=False, separators=(",", ":")))
         self.cells[record.key] = record
 
     def close(self) -> None:
-        if self._fd is not None:
-            os.close(self._fd)
-            self._fd = None
+        self._file.close()
 
     def __enter__(self) -> CellLog:
         return self

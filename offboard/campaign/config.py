@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import importlib
 import json
-import os
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
@@ -18,6 +17,7 @@ from typing import Any
 
 from offboard.opt.errors import OptimiseError
 from offboard.opt.study import DEFAULT_EVALUATOR, StudyConfig
+from shared.durable import write_json_atomic
 
 from .errors import CampaignResumeError, CampaignSettingsError
 
@@ -141,15 +141,6 @@ def crosseval_seeds(config: CampaignConfig, terrain: str, seeded: frozenset[str]
     """The seeds of one cross-evaluation cell: the campaign's seed first (the optimisation's own ground)."""
     count = config.cross_seeds if terrain in seeded else 1
     return tuple(config.seed + k for k in range(count))
-
-
-def write_json_atomic(path: Path, obj: Any) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w") as fh:
-        fh.write(json.dumps(obj, indent=2, allow_nan=False) + "\n")
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
 
 
 def read_campaign(out_dir: Path) -> CampaignConfig:

@@ -22,7 +22,6 @@ campaign killed with SIGKILL loses only what was running.
 from __future__ import annotations
 
 import json
-import os
 import sys
 import time
 from collections.abc import Mapping, Sequence
@@ -42,6 +41,7 @@ from offboard.opt.study import (
     load_evaluator,
     run_study,
 )
+from shared.durable import AppendLog, atomic_write, read_lines, write_json_atomic
 from shared.schema import Design, nominal_design
 
 from .cells import CELL_LOG, CellLog
@@ -53,7 +53,6 @@ from .config import (
     crosseval_seeds,
     prepare,
     seeded_terrains,
-    write_json_atomic,
 )
 from .crosseval import METRIC_OF_OBJECTIVE, NOMINAL, CrossMatrix, build_matrix, plan_cells, run_cells
 from .tables import PaperRow, write_matrix_csvs, write_paper_csv
@@ -122,22 +121,14 @@ def _finished_outcome(spec: StudySpec, folder: Path) -> StudyOutcome:
 
 
 def _log_session(out: Path, entry: Mapping[str, Any]) -> None:
-    fd = os.open(out / SESSIONS_FILE, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
-    try:
-        os.write(fd, (json.dumps(json_safe(entry), separators=(",", ":")) + "\n").encode())
-        os.fsync(fd)
-    finally:
-        os.close(fd)
+    with AppendLog(out / SESSIONS_FILE) as log:
+        log.append(json.dumps(json_safe(entry), separators=(",", ":")))
 
 
 def read_sessions(out: Path) -> list[dict[str, Any]]:
     """The session lines (a torn last one ignored)."""
-    try:
-        data = (out / SESSIONS_FILE).read_bytes()
-    except FileNotFoundError:
-        return []
     lines = []
-    for raw in data[:data.rfind(b"\n") + 1].split(b"\n"):
+    for _, raw in read_lines(out / SESSIONS_FILE).numbered:
         try:
             obj = json.loads(raw)
         except ValueError:
@@ -260,9 +251,7 @@ def write_designs(out: Path, config: CampaignConfig, outcomes: Sequence[StudyOut
                                      "ratio_to_nominal": matrix.ratio(name, t)}
                                  for t in matrix.terrains}
         path = folder / f"{name}.json"
-        tmp = path.with_name(path.name + ".tmp")
-        tmp.write_text(design.with_meta(**json_safe(meta)).to_json() + "\n")
-        os.replace(tmp, path)
+        atomic_write(path, (design.with_meta(**json_safe(meta)).to_json() + "\n").encode())
         paths[name] = path
         if export:
             from offboard.export.whegs import export_whegs

@@ -11,11 +11,12 @@ from __future__ import annotations
 
 import json
 import math
-import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+from shared.durable import AppendLog, Lines, read_lines
 
 from .errors import RunLogError
 
@@ -23,8 +24,8 @@ STATUS_OK = "ok"
 STATUS_FAILED = "failed"
 
 
-def _json_safe(value: Any) -> Any:
-    """Plain JSON types; numpy scalars become Python numbers and non-finite floats become None."""
+def json_safe(value: Any) -> Any:
+    """Plain JSON types (metrics from any evaluator); numpy scalars become Python numbers and non-finite floats become None."""
     if isinstance(value, bool) or value is None or isinstance(value, str):
         return value
     if isinstance(value, int):
@@ -32,21 +33,17 @@ def _json_safe(value: Any) -> Any:
     if isinstance(value, float):
         return value if math.isfinite(value) else None
     if isinstance(value, Mapping):
-        return {str(k): _json_safe(v) for k, v in value.items()}
+        return {str(k): json_safe(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
-        return [_json_safe(v) for v in value]
+        return [json_safe(v) for v in value]
     if hasattr(value, "item") and callable(value.item):  # numpy scalar / 0-d array
         try:
-            return _json_safe(value.item())
+            return json_safe(value.item())
         except (TypeError, ValueError):
             pass
     if hasattr(value, "tolist"):
-        return _json_safe(value.tolist())
+        return json_safe(value.tolist())
     return str(value)
-
-
-#: Public name of the JSON sanitiser (metrics from any evaluator -> plain JSON types).
-json_safe = _json_safe
 
 
 @dataclass(frozen=True)
@@ -82,8 +79,8 @@ class TrialRecord:
             "index": self.index,
             "status": self.status,
             "x": list(self.x),
-            "design": _json_safe(self.design),
-            "metrics": _json_safe(self.metrics) if self.metrics is not None else None,
+            "design": json_safe(self.design),
+            "metrics": json_safe(self.metrics) if self.metrics is not None else None,
             "objective": list(self.objective) if self.objective is not None else None,
             "error": self.error,
             "seed": self.seed,
@@ -91,7 +88,7 @@ class TrialRecord:
             "wall_s": self.wall_s,
             "cpu_s": self.cpu_s,
             "worker": self.worker,
-            "proposal": _json_safe(self.proposal),
+            "proposal": json_safe(self.proposal),
             "finished_unix": self.finished_unix,
             "traceback": self.traceback,
         }
@@ -146,22 +143,16 @@ class LogContents:
     records: tuple[TrialRecord, ...]
     good_bytes: int          # length of the file up to and including the last complete line
     torn_tail: bytes         # bytes after the last newline (a line cut by a kill), usually empty
+    lines: Lines | None = None
 
 
 def read_log(path: str | Path) -> LogContents:
     """Read every complete line; the bytes after the last newline are reported, not parsed."""
     path = Path(path)
-    try:
-        data = path.read_bytes()
-    except FileNotFoundError:
-        return LogContents((), 0, b"")
-    cut = data.rfind(b"\n") + 1
-    body, tail = data[:cut], data[cut:]
+    lines = read_lines(path)
     records: list[TrialRecord] = []
     seen: set[int] = set()
-    for number, raw in enumerate(body.split(b"\n")[:-1], start=1):
-        if not raw.strip():
-            continue
+    for number, raw in lines.numbered:
         try:
             record = TrialRecord.from_dict(json.loads(raw))
         except (ValueError, UnicodeDecodeError) as exc:
@@ -170,7 +161,7 @@ def read_log(path: str | Path) -> LogContents:
             raise RunLogError(f"{path}:{number}: trial {record.index} appears twice")
         seen.add(record.index)
         records.append(record)
-    return LogContents(tuple(records), cut, tail)
+    return LogContents(tuple(records), lines.good_bytes, lines.torn_tail, lines)
 
 
 class RunLog:
@@ -183,37 +174,26 @@ class RunLog:
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
         contents = read_log(self.path)
-        if contents.torn_tail:
-            with open(self.path.with_name(self.path.name + ".torn"), "ab") as aside:
-                aside.write(contents.torn_tail + b"\n")
-            os.truncate(self.path, contents.good_bytes)
+        self._file = AppendLog(self.path, contents.lines)
         self.records: list[TrialRecord] = list(contents.records)
         self._indices = {r.index for r in self.records}
-        self.torn_bytes = len(contents.torn_tail)
-        self._fd: int | None = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+        self.torn_bytes = self._file.torn_bytes
 
     @property
     def indices(self) -> frozenset[int]:
         return frozenset(self._indices)
 
     def append(self, record: TrialRecord) -> None:
-        if self._fd is None:
+        if self._file.closed:
             raise RunLogError(f"{self.path}: log is closed")
         if record.index in self._indices:
             raise RunLogError(f"{self.path}: trial {record.index} is already logged")
-        line = (record.to_json() + "\n").encode()
-        view = memoryview(line)
-        while view:
-            written = os.write(self._fd, view)
-            view = view[written:]
-        os.fsync(self._fd)
+        self._file.append(record.to_json())
         self.records.append(record)
         self._indices.add(record.index)
 
     def close(self) -> None:
-        if self._fd is not None:
-            os.close(self._fd)
-            self._fd = None
+        self._file.close()
 
     def __enter__(self) -> RunLog:
         return self

@@ -16,13 +16,13 @@ from __future__ import annotations
 
 import importlib
 import json
-import os
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import IO, Any
 
+from shared.durable import write_json_atomic
 from shared.schema import Design, design_from_dict, nominal_design
 
 from .engine import EngineResult, run_trials
@@ -31,7 +31,7 @@ from .executors import ExecutorHandle, open_executor
 from .methods import check_method, make_proposer
 from .objectives import Objective, get_objective, knee_index, pareto_indices
 from .progress import Progress
-from .runlog import RunLog, TrialRecord, _json_safe
+from .runlog import RunLog, TrialRecord, json_safe
 from .worker import run_trial
 
 RUN_SCHEMA = "rhex-optimize-run/1"
@@ -126,15 +126,6 @@ def check_terrain(config: StudyConfig) -> None:
         raise StudyError(f"unknown terrain {config.terrain!r}; choose one of {', '.join(known)}")
 
 
-def _write_json_atomic(path: Path, obj: Any) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w") as fh:
-        fh.write(json.dumps(obj, indent=2, allow_nan=False) + "\n")
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
-
-
 def read_config(out_dir: Path) -> StudyConfig:
     path = out_dir / RUN_FILE
     try:
@@ -158,7 +149,7 @@ def prepare(out_dir: str | Path, config: StudyConfig, resume: bool) -> StudyConf
     elif (out / RUN_FILE).exists() or (out / LOG_FILE).exists():
         raise ResumeError(f"{out} already holds a run; pass --resume to continue it, or choose another --out")
     out.mkdir(parents=True, exist_ok=True)
-    _write_json_atomic(out / RUN_FILE, config.to_dict())
+    write_json_atomic(out / RUN_FILE, config.to_dict())
     return config
 
 
@@ -203,7 +194,7 @@ def design_of(record: TrialRecord, config: StudyConfig, role: str) -> Design:
         "duration_s": config.duration_s,
         "power_model": config.power_model,
         "evaluator": config.evaluator,
-        "predicted": _json_safe(record.metrics),
+        "predicted": json_safe(record.metrics),
     }
     return Design(design.gait, design.morphology, meta)
 
@@ -220,9 +211,9 @@ def evaluate_nominal(out: Path, config: StudyConfig, handle: ExecutorHandle,
     except (OSError, ValueError, AttributeError):
         pass
     outcome = handle.executor.submit(run_trial, evaluator, nominal_design(), config.trial_kwargs()).result()
-    _write_json_atomic(path, {"settings": key, "metrics": _json_safe(outcome["metrics"]),
+    write_json_atomic(path, {"settings": key, "metrics": json_safe(outcome["metrics"]),
                               "error": outcome["error"]})
-    return _json_safe(outcome["metrics"]) if outcome["metrics"] is not None else None
+    return json_safe(outcome["metrics"]) if outcome["metrics"] is not None else None
 
 
 def run_study(config: StudyConfig, out_dir: str | Path, *, resume: bool = False, workers: int | None = None,
@@ -313,7 +304,7 @@ def write_outputs(out: Path, config: StudyConfig, records: Sequence[TrialRecord]
         "executor": executor,
         "finished_unix": time.time(),
     }
-    _write_json_atomic(out / "summary.json", _json_safe(summary))
+    write_json_atomic(out / "summary.json", json_safe(summary))
     outputs["summary"] = out / "summary.json"
     outputs.update(write_report(out, config, records, best, nominal, engine, executor, notes))
     return outputs, best
