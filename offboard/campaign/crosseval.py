@@ -7,7 +7,8 @@ cell (the trial raised) is left out of the mean and counted. A fall counts as me
 studies.
 
 If a worker process dies (MuJoCo can abort), the pool is replaced; the cells it held are rerun one
-at a time, alone, and a cell that kills its worker a second time is logged as failed.
+at a time, alone, and a cell that kills its worker a second time is logged as failed (the
+optimiser's ``offboard.opt.trial_pool.TrialPool``).
 """
 
 from __future__ import annotations
@@ -15,12 +16,11 @@ from __future__ import annotations
 import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
-from concurrent.futures import FIRST_COMPLETED, BrokenExecutor, Future, wait
 from dataclasses import dataclass
 from typing import IO, Any
 
 from offboard.opt.executors import ExecutorHandle
-from offboard.opt.worker import run_trial
+from offboard.opt.trial_pool import TrialPool
 from shared.schema import Design
 
 from .cells import CellLog, CellRecord, cell_key
@@ -30,7 +30,6 @@ NOMINAL = "nominal"
 #: The metrics averaged over a cell's seeds.
 METRICS = ("efficiency_m_per_j", "speed_mps", "mean_power_w", "distance_m")
 METRIC_OF_OBJECTIVE = {"efficiency": "efficiency_m_per_j", "speed": "speed_mps"}
-MAX_CRASHES_PER_CELL = 2
 
 
 @dataclass(frozen=True)
@@ -79,9 +78,6 @@ def run_cells(plans: Sequence[CellPlan], evaluator: Callable[..., Mapping[str, A
     if not total:
         return 0
     out = stream if stream is not None else sys.stderr
-    inflight: dict[Future, CellPlan] = {}
-    suspects: list[CellPlan] = []
-    crashes: dict[str, int] = {}
     done = 0
     start = time.perf_counter()
     next_report = max(1, total // 10)
@@ -94,63 +90,20 @@ def run_cells(plans: Sequence[CellPlan], evaluator: Callable[..., Mapping[str, A
             print(f"cross-evaluation: {done}/{total} cells, {time.perf_counter() - start:.0f} s", file=out, flush=True)
             next_report = done + max(1, total // 10)
 
-    def lost(plan: CellPlan) -> None:
-        crashes[plan.key] = crashes.get(plan.key, 0) + 1
-        if crashes[plan.key] >= MAX_CRASHES_PER_CELL:
-            finish(plan, {"error": f"worker process died while running this cell ({crashes[plan.key]} times, "
-                                   "the last time alone)"})
-        else:
-            suspects.append(plan)
-
-    def pool_died() -> None:
-        for future, plan in list(inflight.items()):
-            del inflight[future]
-            lost(plan)
-        handle.restart()
-
-    def submit(plan: CellPlan) -> bool:
-        try:
-            future = handle.executor.submit(run_trial, evaluator, plan.design,
-                                            config.trial_kwargs(plan.terrain, plan.seed))
-        except BrokenExecutor:
-            if not handle.restartable:
-                raise
-            pool_died()
-            return False
-        inflight[future] = plan
-        return True
-
+    pool: TrialPool[CellPlan] = TrialPool(handle, evaluator,
+                                          lambda plan: (plan.design, config.trial_kwargs(plan.terrain, plan.seed)),
+                                          finish, what="cell")
     capacity = 2 * max(1, handle.capacity)  # one queued behind each busy worker
-    while todo or inflight or suspects:
-        if suspects:
-            if not inflight:
-                plan = suspects.pop(0)
-                if not submit(plan):
-                    suspects.insert(0, plan)
+    while todo or len(pool) or pool.suspects:
+        if pool.suspects:
+            pool.submit_suspect()
         else:
-            while todo and len(inflight) < capacity:
+            while todo and len(pool) < capacity:
                 plan = todo.pop(0)
-                if not submit(plan):
+                if not pool.submit(plan):
                     todo.insert(0, plan)
                     break
-        if not inflight:
-            continue
-        finished, _ = wait(list(inflight), timeout=poll_s, return_when=FIRST_COMPLETED)
-        for future in finished:
-            if future not in inflight:
-                continue  # lost with a dead pool, already requeued
-            plan = inflight.pop(future)
-            try:
-                outcome = future.result()
-            except BrokenExecutor:
-                if handle.restartable:
-                    lost(plan)
-                    pool_died()
-                    continue
-                outcome = {"error": "the executor broke while running this cell"}
-            except Exception as exc:  # noqa: BLE001 - a lost task is a failed cell, not a lost campaign
-                outcome = {"error": f"{type(exc).__name__}: {exc}"}
-            finish(plan, outcome)
+        pool.collect(pool.wait(poll_s))
     return total
 
 

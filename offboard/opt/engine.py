@@ -12,14 +12,14 @@ the same for every ``concurrent.futures`` executor.
 Failures never stop the run: an evaluator exception or a non-finite objective is logged as a
 failed trial. A worker process that dies (MuJoCo can abort a process) breaks a process pool; the
 pool is replaced and the trials that were in it run again one at a time, alone, so the design that
-kills its worker is logged as failed on its second crash while the others finish normally.
+kills its worker is logged as failed on its second crash while the others finish normally
+(``trial_pool.TrialPool``, shared with the campaign's cross-evaluation).
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Callable, Mapping
-from concurrent.futures import FIRST_COMPLETED, BrokenExecutor, Future, wait
 from dataclasses import dataclass
 from typing import Any
 
@@ -30,9 +30,8 @@ from .objectives import Objective
 from .proposal import Proposer, Suggestion
 from .runlog import STATUS_FAILED, STATUS_OK, RunLog, TrialRecord
 from .space import unit_to_design
-from .worker import run_trial
+from .trial_pool import TrialPool
 
-MAX_CRASHES_PER_TRIAL = 2
 #: Joint optimisation of many points at once gets slow and gains little; larger clusters get
 #: several batches per round, each with the earlier ones pending.
 MAX_BATCH = 8
@@ -60,7 +59,6 @@ class _InFlight:
     slot: int
     suggestion: Suggestion
     design: Design
-    crashes: int = 0
 
 
 def make_record(slot: int, suggestion: Suggestion, design: Design, outcome: Mapping[str, Any],
@@ -102,9 +100,7 @@ def run_trials(*, proposer: Proposer, evaluator: Callable[..., Mapping[str, Any]
     lookahead = batch if lookahead is None else max(0, lookahead)
     capacity = max(1, handle.capacity + lookahead)
     batch = min(batch, capacity)
-    inflight: dict[Future, _InFlight] = {}
     ready: list[_InFlight] = []      # proposed, not yet submitted
-    suspects: list[_InFlight] = []   # were in a pool that died: rerun one at a time, alone
     new = 0
 
     def record_outcome(item: _InFlight, outcome: Mapping[str, Any]) -> None:
@@ -115,40 +111,15 @@ def run_trials(*, proposer: Proposer, evaluator: Callable[..., Mapping[str, Any]
         progress.trial_done(record)
         new += 1
 
-    def crashed(item: _InFlight) -> None:
-        item.crashes += 1
-        if item.crashes >= MAX_CRASHES_PER_TRIAL:
-            record_outcome(item, {"error": f"worker process died while running this trial ({item.crashes} times, "
-                                           "the last time alone)"})
-        else:
-            suspects.append(item)
-
-    def pool_died() -> None:
-        # Every trial in the dead pool is lost with it. Each reruns alone, so that a design that
-        # kills its worker is found out on its second crash and the others finish normally.
-        for future, item in list(inflight.items()):
-            del inflight[future]
-            crashed(item)
-        suspects.sort(key=lambda it: it.slot)
-        handle.restart()
-
-    def submit(item: _InFlight) -> bool:
-        try:
-            future = handle.executor.submit(run_trial, evaluator, item.design, dict(trial_kwargs))
-        except BrokenExecutor:
-            if not handle.restartable:
-                raise
-            pool_died()
-            return False
-        inflight[future] = item
-        return True
+    pool: TrialPool[_InFlight] = TrialPool(handle, evaluator, lambda item: (item.design, trial_kwargs),
+                                           record_outcome, what="trial", order=lambda item: item.slot)
 
     def refill() -> None:
         """Propose for free slots (a batch at a time) and submit what is ready."""
-        free = capacity - len(inflight) - len(ready)
+        free = capacity - len(pool) - len(ready)
         while todo and free >= min(batch, len(todo)):
             slots = todo[:min(batch, free)]
-            pending = [it.suggestion.x for it in inflight.values()] + [it.suggestion.x for it in ready]
+            pending = [it.suggestion.x for it in pool.items()] + [it.suggestion.x for it in ready]
             t0, c0 = time.perf_counter(), time.thread_time()
             suggestions = proposer.suggest(slots, pending)
             timing = {"suggest_s": time.perf_counter() - t0, "suggest_cpu_s": time.thread_time() - c0}
@@ -159,47 +130,28 @@ def run_trials(*, proposer: Proposer, evaluator: Callable[..., Mapping[str, Any]
                 todo.remove(slot)
             if not suggestions:
                 break
-            free = capacity - len(inflight) - len(ready)
-        while ready and len(inflight) < capacity:
+            free = capacity - len(pool) - len(ready)
+        while ready and len(pool) < capacity:
             item = ready.pop(0)
-            if not submit(item):
+            if not pool.submit(item):
                 ready.insert(0, item)
                 break
 
-    while todo or inflight or ready or suspects:
-        if suspects:
-            if not inflight:
-                item = suspects.pop(0)
-                if not submit(item):
-                    suspects.insert(0, item)
+    while todo or len(pool) or ready or pool.suspects:
+        if pool.suspects:
+            pool.submit_suspect()
         else:
             refill()
-        if not inflight:
-            if suspects or ready:
+        if not len(pool):
+            if pool.suspects or ready:
                 continue
             if todo:
                 raise RuntimeError(f"{proposer.method} proposed nothing while no trial was running")
             continue
-        finished, _ = wait(list(inflight), timeout=poll_s, return_when=FIRST_COMPLETED)
+        finished = pool.wait(poll_s)
         progress.tick()
         # One result at a time, in slot order, each followed by a refill: finished-but-unread trials
         # count as pending, so with one worker the proposer sees the same history however the
         # results' timing falls, and the same seed gives the same trials.
-        for future in sorted(finished, key=lambda f: inflight[f].slot if f in inflight else -1):
-            if future not in inflight:
-                continue  # lost with a dead pool, already requeued
-            item = inflight.pop(future)
-            try:
-                outcome = future.result()
-            except BrokenExecutor:
-                if handle.restartable:
-                    crashed(item)
-                    pool_died()
-                    continue
-                outcome = {"error": "the executor broke while running this trial"}
-            except Exception as exc:  # noqa: BLE001 - a lost task is a failed trial, not a lost run
-                outcome = {"error": f"{type(exc).__name__}: {exc}"}
-            record_outcome(item, outcome)
-            if not suspects:
-                refill()
+        pool.collect(finished, after_each=refill)
     return EngineResult(tuple(log.records), new, time.perf_counter() - start)
