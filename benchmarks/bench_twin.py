@@ -131,13 +131,12 @@ def evaluate_unquantised(design, seconds: float) -> dict:
     """``evaluate`` with exact sensor angles (the 60 deg blind arc kept)."""
     from firmware_py.xl320.units import SENSOR_RANGE_RAD
 
-    to_raw, to_angle = trial_module.servo_angle_to_raw, trial_module.raw_to_servo_angle
-    trial_module.servo_angle_to_raw = lambda a: a % (2 * math.pi)
-    trial_module.raw_to_servo_angle = lambda a: None if a > SENSOR_RANGE_RAD or a == 0.0 else a
+    sensed = trial_module.sensed_servo_angle
+    trial_module.sensed_servo_angle = lambda a: None if a % (2 * math.pi) > SENSOR_RANGE_RAD or a == 0.0 else a
     try:
         return evaluate(design, "flat", seconds)
     finally:
-        trial_module.servo_angle_to_raw, trial_module.raw_to_servo_angle = to_raw, to_angle
+        trial_module.sensed_servo_angle = sensed
 
 
 def row(name: str, m: dict, reference: float) -> str:

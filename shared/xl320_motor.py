@@ -56,6 +56,13 @@ class MotorSpec:
         """Slope of the torque-speed line (stall torque over no-load speed), voltage independent."""
         return self.stall_torque_nm / self.no_load_speed_rad_s
 
+    @functools.cached_property
+    def group_constants(self) -> tuple[float, float, float, float, float, float]:
+        """(stall torque per volt, damping, K_t, R, K_e, idle current): what ``servo_group_powers``
+        needs, worked out once per spec (hashing the spec for a cache cost as much as the sums)."""
+        return (self.stall_torque_nm / self.rated_voltage_v, self.damping_nm_s_per_rad, self.torque_constant_nm_per_a,
+                self.winding_resistance_ohm, self.back_emf_v_s_per_rad, self.idle_current_a)
+
 
 XL320 = MotorSpec()
 
@@ -103,10 +110,6 @@ def supply_current(drive_torque_nm: float, speed_rad_s: float, supply_v: float, 
     return (supply_power(drive_torque_nm, speed_rad_s, spec) + idle_power(supply_v, spec)) / supply_v
 
 
-@functools.lru_cache(maxsize=16)
-def _group_constants(spec: MotorSpec) -> tuple[float, float, float, float, float, float]:
-    return (spec.stall_torque_nm / spec.rated_voltage_v, spec.damping_nm_s_per_rad, spec.torque_constant_nm_per_a,
-            spec.winding_resistance_ohm, spec.back_emf_v_s_per_rad, spec.idle_current_a)
 
 
 def servo_group_powers(command_ratios: list[float], speeds_rad_s: list[float], supply_v: float,
@@ -118,7 +121,7 @@ def servo_group_powers(command_ratios: list[float], speeds_rad_s: list[float], s
     for a simulator's hot loop; mechanical sums max(0, tau * omega) per servo, signed sums tau *
     omega. A servo with torque disabled drives nothing (and draws only its idle current).
     """
-    stall_per_volt, slope, kt, r, ke, idle_a = _group_constants(spec)
+    stall_per_volt, slope, kt, r, ke, idle_a = spec.group_constants
     gain = stall_per_volt * supply_v
     electrical = len(command_ratios) * idle_a * supply_v
     mechanical = signed = 0.0

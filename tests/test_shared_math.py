@@ -100,6 +100,12 @@ def test_blind_arc_reads_as_unknown():
         units.raw_to_servo_angle(1024)
 
 
+@given(st.floats(-20.0, 20.0) | st.integers(-3, 1100).map(lambda k: k * units.RAD_PER_POSITION_UNIT)
+       | st.integers(-3, 1100).map(lambda k: (k + 0.5) * units.RAD_PER_POSITION_UNIT))
+def test_sensed_angle_is_the_reading_of_the_quantised_raw_position(angle):
+    assert units.sensed_servo_angle(angle) == units.raw_to_servo_angle(units.servo_angle_to_raw(angle))
+
+
 def test_quantisation_is_029_deg():
     assert math.degrees(units.RAD_PER_POSITION_UNIT) == pytest.approx(0.2933, abs=1e-4)
 

@@ -43,6 +43,18 @@ def servo_angle_to_raw(angle_rad: float) -> int:
     return min(RAW_POSITION_MAX, int(round(a / RAD_PER_POSITION_UNIT)))
 
 
+def sensed_servo_angle(angle_rad: float) -> float | None:
+    """What the position sensor reports at a servo-frame angle: ``raw_to_servo_angle(servo_angle_to_raw(a))``
+    in one step (a simulator reads six servos every tick); None inside the blind arc."""
+    a = angle_rad % TWO_PI
+    if a > SENSOR_RANGE_RAD:
+        return None
+    raw = int(round(a / RAD_PER_POSITION_UNIT))  # at most RAW_POSITION_MAX, since a <= the sensor range
+    if raw == 0 or raw == RAW_POSITION_MAX:
+        return None
+    return raw * RAD_PER_POSITION_UNIT
+
+
 def goal_position_to_raw(angle_rad: float) -> int:
     """Joint-mode goal position (raw) for a servo-frame angle, clamped to the sensor range."""
     return max(0, min(RAW_POSITION_MAX, int(round(angle_rad / RAD_PER_POSITION_UNIT))))

@@ -179,7 +179,7 @@ class RobotPlant:
         w1 = self._speeds = [s * qvel[i] for s, i in zip(self._mirror, self._hip_dof_list)]
         # Midpoint rule over the hold (u is constant during it): one evaluation of the shared model.
         electrical, mechanical, signed = servo_group_powers(u, [0.5 * (a + b) for a, b in zip(w0, w1)],
-                                                            self._supply_v, on, self.motor)
+                                                            self._supply_v, None if self._all_on else on, self.motor)
         dt = steps * self._timestep
         self.electrical_energy_j += electrical * dt
         self.mechanical_energy_j += mechanical * dt

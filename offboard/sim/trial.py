@@ -18,7 +18,7 @@ import math
 from collections.abc import Callable, Mapping
 from typing import Any
 
-from firmware_py.xl320.units import raw_to_servo_angle, servo_angle_to_raw
+from firmware_py.xl320.units import sensed_servo_angle
 from offboard.sim import materials, names, scoring, terrains
 from offboard.sim.plant import PlantError, RobotPlant, SimulationError
 from shared.gait_tick import GaitController, default_mounts
@@ -39,8 +39,8 @@ class TrialError(ValueError):
 
 def sensor_readings(servo_angles_rad: list[float]) -> list[float | None]:
     """What the six XL-320 position sensors report: quantised, None inside the blind arc."""
-    to_raw, to_angle = servo_angle_to_raw, raw_to_servo_angle
-    return [to_angle(to_raw(a)) for a in servo_angles_rad]
+    sensed = sensed_servo_angle
+    return [sensed(a) for a in servo_angles_rad]
 
 
 def _check(design: Any, terrain: str, duration_s: float, power_model: str) -> Design:
@@ -86,8 +86,7 @@ class Walk:
     def tick(self) -> float:
         """One control tick of walking; returns the clock time reached."""
         plant = self.plant
-        to_raw, to_angle = servo_angle_to_raw, raw_to_servo_angle
-        readings = [to_angle(to_raw(a)) for a in plant.servo_angles_rad()]  # sensor_readings, inlined
+        readings = sensor_readings(plant.servo_angles_rad())
         try:
             plant.advance(self.tick_s, self.controller.tick(self.t_s, readings))
         except PlantError as exc:  # the controller produced something the plant refuses: a bug
