@@ -42,6 +42,12 @@ def test_evaluate_reads_stdin_and_refuses_a_gait_only_design():
     assert r.returncode == 2 and "invalid choice: 'moon'" in r.stderr
 
 
+def test_a_negative_seed_is_refused_as_a_mistake_not_an_internal_error():
+    # numpy's generators refuse negative seeds: the rough terrain used to crash with exit 1
+    r = run("evaluate", "examples/nominal.json", "--terrain", "rough", "--seed", "-1")
+    assert r.returncode == 2 and "--seed: '-1' must be >= 0" in r.stderr and "internal error" not in r.stderr
+
+
 def test_render_writes_a_gif_offscreen(tmp_path):
     out = tmp_path / "walk.gif"
     r = run("render", "examples/nominal.json", "--terrain", "rough", "--out", str(out), "--duration", "0.5",

@@ -11,7 +11,7 @@ import math
 import signal
 import sys
 
-from shared.cli import CliError, positive_float
+from shared.cli import CliError, non_negative_int, positive_float
 
 FAULT_HELP = """\
 fault SPEC, repeatable: KIND[@IDS][=VALUE][+AFTER_S]
@@ -38,7 +38,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="release replies only after the packets' wire time at the servos' baud rate plus their "
                         "return delay")
     p.add_argument("--fault", action="append", default=[], metavar="SPEC", help="inject a fault (see below)")
-    p.add_argument("--seed", type=int, default=0, help="seed for random faults and --initial-deg random")
+    p.add_argument("--seed", type=non_negative_int, default=0, help="seed for random faults and --initial-deg random")
     p.add_argument("--supply-v", type=positive_float, default=7.4, help="supply voltage (default 7.4 V, 2S LiPo)")
     p.add_argument("--return-delay-us", type=int, default=None,
                    help="initial return delay of every servo in microseconds (0..508, even; default: factory 500)")

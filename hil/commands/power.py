@@ -3,24 +3,13 @@
 from __future__ import annotations
 
 import argparse
-import math
 import signal
 import sys
 import threading
 
-from shared.cli import CliError, positive_float
+from shared.cli import CliError, finite_float, positive_float
 
 CHIPS = ("ina219", "ina226", "ina260")
-
-
-def _finite_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not math.isfinite(value):
-        raise argparse.ArgumentTypeError(f"{text!r} must be finite")
-    return value
 
 
 def _address(text: str) -> int:
@@ -43,8 +32,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--socket", required=True, metavar="PATH", help="where to create the Unix socket")
     p.add_argument("--chip", choices=CHIPS, default="ina226", help="which chip (default ina226)")
     p.add_argument("--address", type=_address, default=0x40, help="I2C address (default 0x40)")
-    p.add_argument("--volts", type=_finite_float, default=7.4, help="bus voltage (default 7.4, a 2S LiPo)")
-    p.add_argument("--amps", type=_finite_float, default=0.5, help="load current (default 0.5)")
+    p.add_argument("--volts", type=finite_float, default=7.4, help="bus voltage (default 7.4, a 2S LiPo)")
+    p.add_argument("--amps", type=finite_float, default=0.5, help="load current (default 0.5)")
     p.add_argument("--shunt-ohm", type=positive_float, default=None,
                    help="shunt resistance (default 0.01 ohm, as the runtime assumes; not for the ina260)")
     p.add_argument("--reset-every", type=positive_float, default=None, metavar="SECONDS",

@@ -11,7 +11,7 @@ import argparse
 import json
 import sys
 
-from shared.cli import CliError, positive_float
+from shared.cli import CliError, non_negative_int, positive_float
 
 EXIT_FAILED = 1
 EXIT_NOT_RUN = 4
@@ -32,7 +32,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("design", help="design JSON file with morphology ('-' reads standard input)")
     p.add_argument("--terrain", default="flat", help="flat (default), rough, stairs or ramp")
     p.add_argument("--seconds", type=positive_float, default=10.0, help="trial window in seconds (default 10)")
-    p.add_argument("--seed", type=int, default=0, help="terrain seed, for the twin and evaluate (default 0)")
+    p.add_argument("--seed", type=non_negative_int, default=0, help="terrain seed, for the twin and evaluate (default 0)")
     p.add_argument("--start", choices=("rest", "walking"), default="rest",
                    help="rest (default): the trial starts the walk from the settled start pose, as evaluate's "
                         "trial does; walking: walk first, then measure steady walking after the start-up ramp "

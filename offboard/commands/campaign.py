@@ -12,9 +12,9 @@ import argparse
 import sys
 from pathlib import Path
 
-from shared.cli import CliError, positive_float, positive_int
+from shared.cli import CliError, non_negative_int, positive_float, positive_int
 
-from .optimize import METHOD_NAMES, POWER_MODEL_NAMES, _seed
+from .optimize import METHOD_NAMES, POWER_MODEL_NAMES
 
 CAMPAIGN_OBJECTIVES = ("efficiency", "speed")
 DEFAULT_OUT = "runs/campaign"
@@ -33,7 +33,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--objectives", nargs="+", choices=CAMPAIGN_OBJECTIVES, default=None,
                    help="efficiency (EOP) and/or speed (SOP) (default both)")
     p.add_argument("--trials", type=positive_int, default=None, help="trial budget of each study (default 100)")
-    p.add_argument("--seed", type=_seed, default=None, help="seed of the optimisers and the terrain (default 0)")
+    p.add_argument("--seed", type=non_negative_int, default=None, help="seed of the optimisers and the terrain (default 0)")
     p.add_argument("--out", default=None, metavar="DIR", help=f"output folder (default {DEFAULT_OUT})")
     p.add_argument("--method", choices=METHOD_NAMES, default=None, help="bo (default), random or cmaes")
     p.add_argument("--workers", type=positive_int, default=None,

@@ -7,7 +7,7 @@ import json
 import math
 
 from offboard.sim.names import POWER_MODELS, TERRAINS
-from shared.cli import CliError, positive_float
+from shared.cli import CliError, non_negative_int, positive_float
 from shared.design_io import read_design_arg
 
 
@@ -23,7 +23,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="walking time scored, seconds (default: 10)")
     p.add_argument("--power-model", choices=POWER_MODELS, default="electrical",
                    help="what mean_power_w, energy_j and efficiency_m_per_j use (default: electrical)")
-    p.add_argument("--seed", type=int, default=0, help="terrain seed (rough); same seed, same metrics (default: 0)")
+    p.add_argument("--seed", type=non_negative_int, default=0, help="terrain seed (rough); same seed, same metrics (default: 0)")
     p.add_argument("--indent", type=int, default=None, help="pretty-print the JSON with this indent")
     p.set_defaults(func=run)
 

@@ -12,21 +12,11 @@ import argparse
 import sys
 from pathlib import Path
 
-from shared.cli import CliError, positive_float, positive_int
+from shared.cli import CliError, non_negative_int, positive_float, positive_int
 
 OBJECTIVE_NAMES = ("efficiency", "speed", "pareto")
 METHOD_NAMES = ("bo", "random", "cmaes")
 POWER_MODEL_NAMES = ("electrical", "mechanical")
-
-
-def _seed(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"{text!r} must be >= 0")
-    return value
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -40,7 +30,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--objective", choices=OBJECTIVE_NAMES, default=None,
                    help="efficiency (m/J), speed (m/s), or pareto: both (default efficiency)")
     p.add_argument("--trials", type=positive_int, default=None, help="trial budget (default 100)")
-    p.add_argument("--seed", type=_seed, default=None, help="seed of the optimiser and the terrain (default 0)")
+    p.add_argument("--seed", type=non_negative_int, default=None, help="seed of the optimiser and the terrain (default 0)")
     p.add_argument("--out", default=None, metavar="DIR",
                    help="output folder (default runs/METHOD-OBJECTIVE-TERRAIN-seedSEED)")
     p.add_argument("--method", choices=METHOD_NAMES, default=None,

@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 
 from offboard.sim.names import TERRAINS
-from shared.cli import CliError, positive_float, positive_int
+from shared.cli import CliError, non_negative_int, positive_float, positive_int
 from shared.design_io import read_design_arg
 
 VIDEO_SUFFIXES = (".gif", ".mp4")
@@ -48,7 +48,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("design", help="design JSON file with a morphology section ('-' reads standard input)")
     p.add_argument("--terrain", choices=TERRAINS, default="flat", help="terrain (default: flat)")
-    p.add_argument("--seed", type=int, default=0, help="terrain seed (default: 0)")
+    p.add_argument("--seed", type=non_negative_int, default=0, help="terrain seed (default: 0)")
 
 
 def has_display(environ: dict | None = None, platform: str | None = None) -> bool:
