@@ -260,10 +260,8 @@ class InaSensor:
         self.close()
 
 
-class Ina226(InaSensor):
-    """INA226: 2.5 uV shunt LSB (+/-81.92 mV), 1.25 mV bus LSB, ID registers, averaging 1..1024."""
-
-    chip = INA226
+class _ExternalShunt(InaSensor):
+    """A chip measuring across an external shunt: shunt-voltage and calibration registers."""
 
     @property
     def shunt_voltage_raw(self) -> int:
@@ -271,11 +269,18 @@ class Ina226(InaSensor):
 
     @property
     def shunt_voltage_v(self) -> float:
+        # The INA219 sign-extends to 16 bits whatever its gain, so its LSB is 10 uV at every PGA setting.
         return self.shunt_voltage_raw * (self.chip.shunt_lsb_v or 0.0)
 
     @property
     def calibration_raw(self) -> int:
         return self.read_register("calibration")
+
+
+class Ina226(_ExternalShunt):
+    """INA226: 2.5 uV shunt LSB (+/-81.92 mV), 1.25 mV bus LSB, ID registers, averaging 1..1024."""
+
+    chip = INA226
 
 
 class Ina260(InaSensor):
@@ -284,23 +289,10 @@ class Ina260(InaSensor):
     chip = INA260
 
 
-class Ina219(InaSensor):
+class Ina219(_ExternalShunt):
     """INA219: 10 uV shunt LSB with a PGA (40..320 mV), 4 mV bus LSB in bits 15..3, no ID registers."""
 
     chip = INA219
-
-    @property
-    def shunt_voltage_raw(self) -> int:
-        return to_signed16(self.read_register("shunt_voltage"))
-
-    @property
-    def shunt_voltage_v(self) -> float:
-        # Sign-extended to 16 bits whatever the gain, so the LSB is 10 uV at every PGA setting.
-        return self.shunt_voltage_raw * (self.chip.shunt_lsb_v or 0.0)
-
-    @property
-    def calibration_raw(self) -> int:
-        return self.read_register("calibration")
 
     def identify(self) -> None:
         """No ID registers: after a reset the configuration must read its power-on value."""

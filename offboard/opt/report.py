@@ -66,15 +66,30 @@ def _best_so_far(records: Sequence[TrialRecord], multi: bool, ref: Sequence[floa
     return xs, ys
 
 
-def plot_convergence(path: Path, records: Sequence[TrialRecord], config: Any,
-                     nominal: Mapping[str, Any] | None) -> Path:
+def _axes(figsize: tuple[float, float]) -> tuple[Any, Any]:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    return plt.subplots(figsize=figsize, dpi=110)
+
+
+def _save(fig: Any, ax: Any, path: Path) -> Path:
+    import matplotlib.pyplot as plt
+
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="best")
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def plot_convergence(path: Path, records: Sequence[TrialRecord], config: Any,
+                     nominal: Mapping[str, Any] | None) -> Path:
     objective = config.objective_spec
-    fig, ax = plt.subplots(figsize=(7, 4.2), dpi=110)
+    fig, ax = _axes((7, 4.2))
     xs, ys = _best_so_far(records, objective.is_multi, objective.ref_point)
     if objective.is_multi:
         ax.step(xs, ys, where="post", color="C0", label="hypervolume of the front so far")
@@ -97,23 +112,13 @@ def plot_convergence(path: Path, records: Sequence[TrialRecord], config: Any,
     ax.set_xlabel("trial")
     ax.xaxis.get_major_locator().set_params(integer=True)
     ax.set_title(f"{config.method}: {config.objective} on {config.terrain} (seed {config.seed})")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, loc="best")
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return _save(fig, ax, path)
 
 
 def plot_pareto(path: Path, records: Sequence[TrialRecord], front: Sequence[TrialRecord],
                 best: TrialRecord | None, config: Any, nominal: Mapping[str, Any] | None) -> Path:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     objective = config.objective_spec
-    fig, ax = plt.subplots(figsize=(6.4, 4.6), dpi=110)
+    fig, ax = _axes((6.4, 4.6))
     ok = [r for r in records if r.ok and r.objective is not None]
     ax.scatter([r.objective[0] for r in ok], [r.objective[1] for r in ok], s=12, color="0.65", label="trial")
     pts = sorted((r.objective for r in front), key=lambda p: p[0])
@@ -128,12 +133,7 @@ def plot_pareto(path: Path, records: Sequence[TrialRecord], front: Sequence[Tria
     ax.set_xlabel(f"{objective.labels[0]} ({objective.units[0]})")
     ax.set_ylabel(f"{objective.labels[1]} ({objective.units[1]})")
     ax.set_title(f"speed-efficiency front on {config.terrain} ({config.method}, seed {config.seed})")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, loc="best")
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return _save(fig, ax, path)
 
 
 def write_report(out: Path, config: Any, records: Sequence[TrialRecord], best: TrialRecord | None,
