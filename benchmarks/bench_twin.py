@@ -28,7 +28,6 @@ import math
 import os
 import sys
 import tempfile
-import time
 from dataclasses import replace
 from pathlib import Path
 
@@ -40,6 +39,7 @@ from firmware_py.runtime.robot import Runtime  # noqa: E402
 from firmware_py.xl320.driver import ServoBus  # noqa: E402
 from hil.serial_handlers import protocol_rhexsim  # noqa: E402
 from hil.serial_handlers.protocol_rhexsim import unregister_bus, url_for  # noqa: E402
+from hil.sim_time import PortTime, SimClock  # noqa: E402
 from hil.twin import TwinBus, TwinWorld  # noqa: E402
 from hil.twin_check import run_check, steady_reference  # noqa: E402
 from offboard.sim import trial as trial_module  # noqa: E402
@@ -47,34 +47,12 @@ from offboard.sim.trial import Walk, evaluate  # noqa: E402
 from shared.schema import load_design  # noqa: E402
 
 
-class SimTime:
-    def __init__(self) -> None:
-        self.now = 1000.0
-
-    def __call__(self) -> float:
-        return self.now
-
-    def sleep(self, seconds: float) -> None:
-        self.now += seconds
-
-
-class FakeTimeModule:
-    def __init__(self, clock: SimTime) -> None:
-        self.clock = clock
-        self.monotonic = clock
-
-    def sleep(self, seconds: float) -> None:
-        seconds = min(max(seconds, 0.0), 0.05)
-        self.clock.now += seconds
-        time.sleep(seconds)
-
-
 def runtime_on_sim_time(design, seconds: float, *, start: str, ramp_s: float = 2.0, latency_s: float = 0.0,
                         settle_s: float = 2.0) -> dict:
     """The runtime walks the twin on a fake clock; efficiency etc. over the window."""
-    clock = SimTime()
+    clock = SimClock()
     saved = protocol_rhexsim.time
-    protocol_rhexsim.time = FakeTimeModule(clock)
+    protocol_rhexsim.time = PortTime(clock)
     world = TwinWorld.from_design(design)
     url = url_for(TwinBus(world, clock=clock))
     driver = ServoBus.open(url)

@@ -24,38 +24,13 @@ from firmware_py.xl320.units import servo_to_leg_angle
 from hil.bus_faults import parse_fault
 from hil.bus_sim import SimulatedBus
 from hil.serial_handlers.protocol_rhexsim import unregister_bus, url_for
+from hil.sim_time import PortTime, SimClock
 from shared.buehler import clock_for
 from shared.leg_control import wrap_angle
 from shared.legs import PHASE_OFFSETS
 from shared.schema import Design, Gait, nominal_design
 
 FAST = Gait(1.0, 0.5, -10.0, 50.0)
-
-
-class SimTime:
-    def __init__(self):
-        self.now = 1000.0
-
-    def __call__(self):
-        return self.now
-
-    def sleep(self, seconds):
-        self.now += seconds
-
-
-class _FakeTimeModule:
-    """What ``hil.serial_handlers.protocol_rhexsim`` uses of ``time``, on the rig's clock."""
-
-    def __init__(self, clock):
-        self.clock = clock
-        self.monotonic = clock
-
-    def sleep(self, seconds):
-        # The port waits for a reply that does not come (a silent or rebooting servo): that time
-        # passes for the servos too, and in real time for the port's own deadline.
-        seconds = min(max(seconds, 0.0), 0.05)
-        self.clock.now += seconds
-        time.sleep(seconds)
 
 
 class Rig:
@@ -101,8 +76,8 @@ def rig(monkeypatch):
     from hil.serial_handlers import protocol_rhexsim
 
     made = []
-    clock = SimTime()
-    monkeypatch.setattr(protocol_rhexsim, "time", _FakeTimeModule(clock))
+    clock = SimClock()
+    monkeypatch.setattr(protocol_rhexsim, "time", PortTime(clock))
 
     def make(**kw):
         r = Rig(clock=clock, **kw)

@@ -9,14 +9,13 @@ version of this, with processes, ptys and the power sensor, is ``hil/suite/test_
 
 from __future__ import annotations
 
-import time
-
 import pytest
 
 from firmware_py.config import RobotConfig
 from firmware_py.runtime.robot import Runtime
 from firmware_py.xl320.driver import ServoBus
 from hil.serial_handlers.protocol_rhexsim import unregister_bus, url_for
+from hil.sim_time import PortTime, SimClock
 from hil.twin import TwinBus, TwinWorld
 from offboard.sim.trial import evaluate
 from shared.schema import nominal_design
@@ -24,34 +23,12 @@ from shared.schema import nominal_design
 WINDOW_S = 4.0
 
 
-class SimTime:
-    def __init__(self) -> None:
-        self.now = 1000.0
-
-    def __call__(self) -> float:
-        return self.now
-
-    def sleep(self, seconds: float) -> None:
-        self.now += seconds
-
-
-class _FakeTimeModule:
-    def __init__(self, clock: SimTime) -> None:
-        self.clock = clock
-        self.monotonic = clock
-
-    def sleep(self, seconds: float) -> None:
-        seconds = min(max(seconds, 0.0), 0.05)
-        self.clock.now += seconds
-        time.sleep(seconds)
-
-
 @pytest.fixture
 def twin_rig(monkeypatch):
     from hil.serial_handlers import protocol_rhexsim
 
-    clock = SimTime()
-    monkeypatch.setattr(protocol_rhexsim, "time", _FakeTimeModule(clock))
+    clock = SimClock()
+    monkeypatch.setattr(protocol_rhexsim, "time", PortTime(clock))
     design = nominal_design()
     world = TwinWorld.from_design(design)
     url = url_for(TwinBus(world, clock=clock))
