@@ -26,7 +26,6 @@ from typing import Any
 SCHEMA_ID = "rhex-design/1"
 #: The JSON Schema of the design file, kept beside this module (a test checks the two agree).
 SCHEMA_PATH = Path(__file__).with_name("design.schema.json")
-SCHEMA_VERSION = 1
 
 #: The angle constraint of the slow arc: 5 <= slow_end_deg - slow_start_deg <= 100.
 MIN_SWEEP_DEG = 5.0

@@ -58,10 +58,6 @@ def to_signed16(word: int) -> int:
     return word - 0x10000 if word & 0x8000 else word
 
 
-def to_unsigned16(value: int) -> int:
-    return value & 0xFFFF
-
-
 # Operating modes (MODE bits 2..0), the same encoding on all three chips.
 MODE_POWER_DOWN = 0b000
 MODE_SHUNT_TRIGGERED = 0b001

@@ -29,17 +29,3 @@ def parse_ids(text: str) -> tuple[int, ...]:
             if servo_id not in out:
                 out.append(servo_id)
     return tuple(out)
-
-
-def format_ids(ids: tuple[int, ...] | list[int]) -> str:
-    """The shortest ``1-3,5`` form of a list of IDs (sorted)."""
-    ordered = sorted(set(ids))
-    parts: list[str] = []
-    i = 0
-    while i < len(ordered):
-        j = i
-        while j + 1 < len(ordered) and ordered[j + 1] == ordered[j] + 1:
-            j += 1
-        parts.append(str(ordered[i]) if i == j else f"{ordered[i]}-{ordered[j]}")
-        i = j + 1
-    return ",".join(parts)

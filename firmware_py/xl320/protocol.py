@@ -207,13 +207,6 @@ def _le(data: bytes, offset: int) -> int:
     return data[offset] | (data[offset + 1] << 8)
 
 
-def value_bytes(value: int, size: int) -> bytes:
-    """An unsigned register value as ``size`` little-endian bytes."""
-    if not 0 <= value < (1 << (8 * size)):
-        raise ProtocolError(f"value {value!r} does not fit {size} byte(s)")
-    return value.to_bytes(size, "little")
-
-
 # --- builders (host side) -----------------------------------------------------------------------
 
 def ping(servo_id: int) -> Instruction:

@@ -55,11 +55,6 @@ def sensed_servo_angle(angle_rad: float) -> float | None:
     return raw * RAD_PER_POSITION_UNIT
 
 
-def goal_position_to_raw(angle_rad: float) -> int:
-    """Joint-mode goal position (raw) for a servo-frame angle, clamped to the sensor range."""
-    return max(0, min(RAW_POSITION_MAX, int(round(angle_rad / RAD_PER_POSITION_UNIT))))
-
-
 def leg_to_servo_angle(leg_rad: float, mirror_sign: int, zero_offset_rad: float) -> float:
     return (mirror_sign * leg_rad + zero_offset_rad) % TWO_PI
 
@@ -104,14 +99,6 @@ def volts_to_raw(volts: float) -> int:
 # Present speed (and joint-mode moving speed) counts about 0.111 rpm per unit at the output, so full
 # scale (1023) is close to the 114 rpm no-load speed; bit 10 is the direction bit as for the ratio.
 RAD_S_PER_SPEED_UNIT = 0.111 * TWO_PI / 60.0
-
-
-def present_speed_to_rad_s(raw: int) -> float:
-    """A 0..2047 present-speed reading to a signed speed (rad/s, + = toward increasing position)."""
-    if not 0 <= raw <= 2047:
-        raise ValueError(f"present speed {raw} outside 0..2047")
-    magnitude = (raw & MAGNITUDE_MASK) * RAD_S_PER_SPEED_UNIT
-    return -magnitude if raw & DIRECTION_BIT else magnitude
 
 
 def rad_s_to_present_speed(speed_rad_s: float) -> int:

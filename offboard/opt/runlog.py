@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -200,7 +200,3 @@ class RunLog:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
-
-
-def records_in_index_order(records: Sequence[TrialRecord]) -> list[TrialRecord]:
-    return sorted(records, key=lambda r: r.index)

@@ -17,7 +17,6 @@ from typing import Any
 from shared.schema import MAX_SWEEP_DEG, MIN_SWEEP_DEG, PARAMETERS, Design, design_from_vector
 
 DIM = len(PARAMETERS)
-NAMES = tuple(p.key for p in PARAMETERS)
 LOWER = tuple(p.lower for p in PARAMETERS)
 UPPER = tuple(p.upper for p in PARAMETERS)
 START = next(i for i, p in enumerate(PARAMETERS) if p.name == "slow_start_deg")
