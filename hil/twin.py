@@ -62,7 +62,7 @@ from hil.bus_sim import SimulatedBus
 from hil.servo_physics import DEFAULT_AMBIENT_C, DEFAULT_SUPPLY_V, PlantCommand, ThermalModel
 from offboard.sim import scoring
 from offboard.sim.plant import RobotPlant
-from offboard.sim.trial import SETTLE_S, sensor_readings
+from offboard.sim.trial import SETTLE_S, hold_start_pose
 from shared.gait_tick import GaitController, default_mounts
 from shared.legs import LEGS, MIRROR_SIGNS
 from shared.schema import Design
@@ -184,7 +184,7 @@ class TwinWorld:
             config = RobotConfig()
         plant = RobotPlant(design, terrain, seed, supply_voltage_v=supply_v, zero_offsets_rad=config.zero_offsets_rad)
         if settle_s > 0.0:
-            settle(plant, design, settle_s)
+            hold_start_pose(plant, GaitController(design.gait, default_mounts(plant.zero_offsets_rad)), settle_s)
         return cls(plant, config.servo_ids, hold=hold)
 
     # --- PlantWorld ------------------------------------------------------------------------------
@@ -285,15 +285,6 @@ class TwinWorld:
                 "progress_m": round(self.progress_m(), 7), "energy_j": round(self.energy_j, 7),
                 "supply_current_a": round(self._supply_current, 6), "holding": self.holding,
                 "terrain": self.robot.terrain}
-
-
-def settle(plant: RobotPlant, design: Design, settle_s: float = SETTLE_S) -> None:
-    """What ``offboard.sim.trial.Walk.settle`` does before a trial: hold the gait's pose of time 0
-    with the stand gain for ``settle_s``, through the same controller and sensor model."""
-    controller = GaitController(design.gait, default_mounts(plant.zero_offsets_rad))
-    tick_s = controller.tick_s
-    for _ in range(int(round(settle_s / tick_s))):
-        plant.advance(tick_s, controller.hold(sensor_readings(plant.servo_angles_rad())))
 
 
 class TwinBus(SimulatedBus):

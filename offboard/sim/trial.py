@@ -30,7 +30,8 @@ POWER_MODELS = names.POWER_MODELS
 SETTLE_S = 0.5
 MAX_DURATION_S = 600.0
 
-__all__ = ["TERRAINS", "POWER_MODELS", "TrialError", "SimulationError", "Walk", "evaluate", "run_trial", "sensor_readings"]
+__all__ = ["TERRAINS", "POWER_MODELS", "TrialError", "SimulationError", "Walk", "evaluate", "run_trial", "sensor_readings",
+           "hold_start_pose"]
 
 
 class TrialError(ValueError):
@@ -58,6 +59,14 @@ def _check(design: Any, terrain: str, duration_s: float, power_model: str) -> De
     return design
 
 
+def hold_start_pose(plant: RobotPlant, controller: GaitController, settle_s: float = SETTLE_S) -> None:
+    """Hold the gait's pose of time 0 with the stand gain for ``settle_s``, so that the robot comes
+    to rest on its whegs: the start of every trial, and of the digital twin (``hil.twin``)."""
+    tick_s = controller.tick_s
+    for _ in range(int(round(settle_s / tick_s))):
+        plant.advance(tick_s, controller.hold(sensor_readings(plant.servo_angles_rad())))
+
+
 class Walk:
     """The trial's loop one tick at a time (for viewers and renderers): ``settle()`` then ``tick()``."""
 
@@ -72,8 +81,7 @@ class Walk:
     def settle(self, settle_s: float = SETTLE_S) -> None:
         """Hold the start pose (stand gain) for ``settle_s``, then start scoring from there."""
         plant, controller = self.plant, self.controller
-        for _ in range(int(round(settle_s / self.tick_s))):
-            plant.advance(self.tick_s, controller.hold(sensor_readings(plant.servo_angles_rad())))
+        hold_start_pose(plant, controller, settle_s)
         # Walking starts with fresh leg states, as the runtime's walk entry does. A leg held in the
         # blind arc ends the hold crossing it open loop, and carrying that into the walk sent the
         # legs the wrong way first: a stumble (31 deg tilt, 8 % of a 10 s trial's energy on the
