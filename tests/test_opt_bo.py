@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import math
+import statistics
+
 import pytest
 
 from offboard.opt import space
+from offboard.opt.bo import TrustRegion
 from offboard.opt.engine import run_trials
 from offboard.opt.executors import ExecutorHandle
 from offboard.opt.methods import make_proposer
@@ -50,16 +54,68 @@ def best(records):
 
 
 def test_bo_nears_the_hartmann6_optimum_and_beats_random_search(tmp_path):
-    bo = run_inline(tmp_path, "bo", hartmann_trial, 24, **FAST)
-    rnd = run_inline(tmp_path, "random", hartmann_trial, 24)
-    assert [r.index for r in sorted(bo, key=lambda r: r.index)] == list(range(24))
-    assert best(bo) > 0.8 * HARTMANN6_MAX
-    assert best(bo) > best(rnd)
-    kinds = [r.proposal["kind"] for r in sorted(bo, key=lambda r: r.index)]
-    assert kinds[:5] == ["sobol"] * 5 and set(kinds[5:]) == {"model"}
-    assert {r.proposal["acquisition"] for r in bo if r.proposal["kind"] == "model"} == {"qLogNEI"}
-    # The initial design is the random baseline's first points.
-    assert [r.x for r in sorted(bo, key=lambda r: r.index)[:5]] == [r.x for r in sorted(rnd, key=lambda r: r.index)[:5]]
+    # Three seeds, judged by the median: one 24-trial run can stall in a local mode of Hartmann-6
+    # (the benchmark's 60-trial runs reach 3.0-3.32), and what matters is the typical run.
+    bo_best, rnd_best = [], []
+    for seed in (0, 1, 2):
+        bo = run_inline(tmp_path, "bo", hartmann_trial, 24, seed=seed, **FAST)
+        rnd = run_inline(tmp_path, "random", hartmann_trial, 24, seed=seed)
+        assert [r.index for r in sorted(bo, key=lambda r: r.index)] == list(range(24))
+        kinds = [r.proposal["kind"] for r in sorted(bo, key=lambda r: r.index)]
+        assert kinds[:5] == ["sobol"] * 5 and set(kinds[5:]) == {"model"}
+        assert {r.proposal["acquisition"] for r in bo if r.proposal["kind"] == "model"} == {"qLogNEI"}
+        bo_best.append(best(bo))
+        rnd_best.append(best(rnd))
+    assert statistics.median(bo_best) > 0.8 * HARTMANN6_MAX
+    assert statistics.median(bo_best) > statistics.median(rnd_best)
+
+
+def test_trust_region_doubles_after_successes_halves_after_failures_and_restarts_when_collapsed():
+    tr = TrustRegion(length_init=0.8, length_min=0.1, length_max=1.6, success_tol=3, failure_tol=2)
+    for _ in range(3):
+        tr.record(improved=True)
+    assert tr.length == 1.6
+    for _ in range(3):
+        tr.record(improved=True)
+    assert tr.length == 1.6  # capped
+    tr.record(improved=False)
+    assert tr.length == 1.6  # one failure is not yet enough
+    tr.record(improved=False)
+    assert tr.length == 0.8
+    tr.record(improved=True)
+    tr.record(improved=False)  # a success in between resets the failure count
+    tr.record(improved=False)
+    assert tr.length == 0.4
+    for _ in range(6):
+        tr.record(improved=False)  # two at a time: 0.4 -> 0.2 -> 0.1 -> 0.05 < min: back to 0.8
+    assert tr.length == 0.8 and tr.restarts == 1
+    with pytest.raises(ValueError, match="trust region"):
+        TrustRegion(length_init=2.0, length_max=1.6)
+
+
+def test_trust_region_is_centred_on_the_best_point_shaped_by_lengthscales_and_clipped_to_the_box():
+    tr = TrustRegion(length_init=0.4)
+    lower, upper = tr.bounds([0.5] * 7, [1.0] * 7)
+    assert lower == pytest.approx([0.3] * 7) and upper == pytest.approx([0.7] * 7)
+    small = TrustRegion(length_init=0.1, length_min=0.01)
+    lower, upper = small.bounds([0.5] * 7, [8.0, 0.5, 1.0, 1.0, 1.0, 1.0, 1.0])
+    sides = [u - lo for lo, u in zip(lower, upper)]
+    scale = 4.0 ** (1 / 7)  # the lengthscales' geometric mean
+    assert sides[0] == pytest.approx(0.1 * 8 / scale) and sides[1] == pytest.approx(0.1 * 0.5 / scale)
+    assert math.prod(sides) == pytest.approx(0.1 ** 7)  # the volume is the length's
+    lower, upper = tr.bounds([0.95] + [0.5] * 6, [1.0] * 7)
+    assert lower[0] == pytest.approx(0.75) and upper[0] == 1.0
+
+
+def test_bo_trust_region_shrinks_while_model_trials_fail_to_improve(tmp_path):
+    # A plateau: no model trial ever improves, so the region must halve every 7 of them.
+    def plateau_trial(design, terrain="flat", duration_s=10.0, seed=0, power_model="electrical"):
+        return {"efficiency_m_per_j": 0.5, "speed_mps": 0.1, "fell": False}
+
+    records = sorted(run_inline(tmp_path, "bo", plateau_trial, 26, **FAST), key=lambda r: r.index)
+    lengths = [r.proposal["trust_region"]["length"] for r in records if r.proposal["kind"] == "model"]
+    assert lengths[0] == TrustRegion().length_init
+    assert lengths == sorted(lengths, reverse=True) and lengths[-1] < lengths[0]
 
 
 def test_bo_never_proposes_a_design_outside_the_slow_arc_limits(tmp_path):
@@ -80,6 +136,7 @@ def test_pareto_bo_grows_the_speed_efficiency_front(tmp_path):
     assert final > 1.2 * initial
     assert {r.proposal.get("acquisition") for r in records[5:]} == {"qLogNEHVI"}
     assert all(len(r.objective) == 2 for r in records)
+    assert not any("trust_region" in r.proposal for r in records)  # a front has no single centre
 
 
 def test_crashes_and_nan_results_are_logged_as_failures_and_the_search_goes_on(tmp_path):

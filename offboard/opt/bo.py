@@ -22,6 +22,14 @@
   iterations) are below BoTorch's tutorial values (10 / 512 / 128 / 200): on a 2-core laptop the
   optimiser's CPU time is taken from the trials, and these settings roughly halve it (about 0.33 s
   of CPU per batch of two instead of 0.58 s, measured in ``docs/notes/issue-7.md``).
+- Trust region (one objective): the acquisition is optimised inside a TuRBO trust region
+  (``TrustRegion``) centred on the best design observed, its sides scaled by the GP's
+  lengthscales; it doubles after 3 improvements in a row and halves after 7 model trials without
+  one, and grows back to its initial size when it collapses (the data are kept). With qLogNEI
+  over the whole box, BO's median best on stairs was 0.2 % behind CMA-ES's; confined to the
+  region it refines the best basin with the model's help and leads both baselines on flat and
+  stairs (figures in ``benchmarks/RESULTS.md``). The hypervolume acquisition of ``pareto`` searches the whole box: a
+  front has no single centre.
 - Determinism: every suggestion seeds torch from (seed, first slot), so the same seed with one
   worker gives the same trials.
 
@@ -30,8 +38,10 @@ torch and botorch are imported when this module is, which ``methods.make_propose
 
 from __future__ import annotations
 
+import math
 import warnings
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import torch
@@ -62,6 +72,7 @@ from .space import (
     FeasibleSobol,
     linear_constraints,
     repair,
+    to_box,
 )
 
 DTYPE = torch.double
@@ -72,6 +83,60 @@ def initial_design_size(dim: int, budget: int) -> int:
     return max(1, min(budget, max(5, min(2 * dim, budget // 5))))
 
 
+@dataclass
+class TrustRegion:
+    """TuRBO's trust region (Eriksson et al., NeurIPS 2019) for one objective, counted per trial.
+
+    A hyper-rectangle of side ``length`` (a fraction of the unit box, per coordinate scaled by the
+    GP's lengthscales) centred on the best design observed; the acquisition is optimised inside it.
+    ``success_tol`` improvements in a row double it (up to ``length_max``), ``failure_tol`` model
+    trials in a row without one halve it. Below ``length_min`` it grows back to ``length_init``
+    (TuRBO restarts with a fresh design; here the data are kept, trials being the dear part).
+    An improvement beats the best by more than ``1e-3`` of its size, as in TuRBO.
+    """
+
+    length_init: float = 0.8
+    length_min: float = 0.5 ** 7
+    length_max: float = 1.6
+    success_tol: int = 3
+    failure_tol: int = max(4, DIM)
+    length: float = float("nan")
+    successes: int = 0
+    failures: int = 0
+    restarts: int = 0
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.length_min <= self.length_init <= self.length_max:
+            raise ValueError("trust region lengths must satisfy 0 < min <= init <= max")
+        if math.isnan(self.length):
+            self.length = self.length_init
+
+    def record(self, improved: bool) -> None:
+        """Count one finished model trial."""
+        if improved:
+            self.successes, self.failures = self.successes + 1, 0
+        else:
+            self.successes, self.failures = 0, self.failures + 1
+        if self.successes >= self.success_tol:
+            self.length, self.successes = min(2.0 * self.length, self.length_max), 0
+        elif self.failures >= self.failure_tol:
+            self.length, self.failures = self.length / 2.0, 0
+        if self.length < self.length_min:
+            self.length, self.successes, self.failures = self.length_init, 0, 0
+            self.restarts += 1
+
+    def bounds(self, centre: Sequence[float], lengthscales: Sequence[float]) -> tuple[list[float], list[float]]:
+        """The region on the unit box: per coordinate ``length * w_i`` wide, ``w`` the lengthscales
+        over their geometric mean (a coordinate the objective varies slowly along gets a longer
+        side; the volume stays ``length ** d``), clipped to [0, 1]."""
+        logs = [math.log(max(float(ls), 1e-9)) for ls in lengthscales]
+        mean_log = sum(logs) / len(logs)
+        half = [0.5 * self.length * math.exp(lg - mean_log) for lg in logs]
+        lower = [max(0.0, c - h) for c, h in zip(centre, half)]
+        upper = [min(1.0, c + h) for c, h in zip(centre, half)]
+        return lower, upper
+
+
 class BoProposer:
     """Asynchronous batch BO over the seven parameters."""
 
@@ -79,7 +144,8 @@ class BoProposer:
 
     def __init__(self, objective: Objective, seed: int, budget: int, n_init: int | None = None, *,
                  num_restarts: int = 3, raw_samples: int = 128, mc_samples: int = 64,
-                 maxiter: int = 30, refit_every: int = 4, min_train: int = 2) -> None:
+                 maxiter: int = 30, refit_every: int = 4, min_train: int = 2,
+                 trust_region: bool | TrustRegion = True) -> None:
         self.objective = objective
         self.seed = int(seed)
         self.n_init = initial_design_size(DIM, budget) if n_init is None else int(n_init)
@@ -96,12 +162,27 @@ class BoProposer:
         self._fitted_at: int | None = None
         self._constraints = [(torch.tensor(idx), torch.tensor(coef, dtype=DTYPE), float(rhs))
                              for idx, coef, rhs in linear_constraints()]
+        if isinstance(trust_region, TrustRegion):
+            self.trust_region: TrustRegion | None = trust_region
+        else:
+            self.trust_region = TrustRegion() if trust_region and not objective.is_multi else None
+        self._best: float | None = None
+        self._best_x: tuple[float, ...] | None = None
 
     # -- observations ---------------------------------------------------------------------------
 
     def observe(self, record: TrialRecord) -> None:
         self._x.append(tuple(record.x))
         self._y.append(tuple(record.objective) if record.ok and record.objective is not None else None)
+        if self.objective.is_multi:
+            return
+        value = self._y[-1][0] if self._y[-1] is not None else None
+        improved = value is not None and (self._best is None or value > self._best + 1e-3 * abs(self._best))
+        # Only the region's own proposals move it: the Sobol start says where it begins.
+        if self.trust_region is not None and record.proposal.get("kind") == "model":
+            self.trust_region.record(improved)
+        if value is not None and (self._best is None or value > self._best):
+            self._best, self._best_x = value, tuple(record.x)
 
     def _training_data(self) -> tuple[torch.Tensor, torch.Tensor] | None:
         ys = impute_failures(self._y)
@@ -158,12 +239,24 @@ class BoProposer:
                 acq = qLogNoisyExpectedImprovement(model=model, X_baseline=X, sampler=sampler,
                                                    prune_baseline=True, X_pending=X_pending)
                 name = "qLogNEI"
-            candidates = self._optimize(acq, q)
+            lower, upper = self._region(model)
+            candidates = self._optimize(acq, q, lower, upper)
         points = [repair(tuple(float(v) for v in row)) for row in candidates]
         info = {"method": self.method, "kind": "model", "acquisition": name, "q": q,
                 "pending": 0 if X_pending is None else int(X_pending.shape[0]), "train": int(X.shape[0]),
                 "refit": refit}
+        if self.trust_region is not None:
+            info["trust_region"] = {"length": self.trust_region.length, "restarts": self.trust_region.restarts}
         return points, info
+
+    def _region(self, model: SingleTaskGP) -> tuple[list[float], list[float]]:
+        """Where the acquisition is optimised, on the unit box of ``space.from_box``: the trust
+        region around the best design observed, or the whole box."""
+        if self.trust_region is None or self._best_x is None:
+            return [0.0] * DIM, [1.0] * DIM
+        kernel = getattr(model.covar_module, "base_kernel", model.covar_module)
+        lengthscales = kernel.lengthscale.detach().reshape(-1).tolist()
+        return self.trust_region.bounds(to_box(self._best_x), lengthscales)
 
     def refit_due(self, n: int) -> bool:
         """Refit after ``max(refit_every, n_at_last_fit / 5)`` new observations: the
@@ -176,6 +269,10 @@ class BoProposer:
         model = SingleTaskGP(X, Y)
         refit = self.refit_due(len(self._x))
         if refit:
+            if self._hyper is not None:
+                # Start from the last fit: the hyperparameters move little between refits, so the
+                # optimiser converges in fewer steps (and to the same basin).
+                model.load_state_dict(self._hyper, strict=False)
             mll = ExactMarginalLogLikelihood(model.likelihood, model)
             try:
                 fit_gpytorch_mll(mll)
@@ -205,10 +302,10 @@ class BoProposer:
             ok &= (X[..., idx] * coef).sum(dim=-1) >= rhs - 1e-9
         return ok
 
-    def _optimize(self, acq: Any, q: int) -> torch.Tensor:
+    def _optimize(self, acq: Any, q: int, lower: Sequence[float], upper: Sequence[float]) -> torch.Tensor:
         box_acq = _OnFeasibleBox(acq, self._to_unit)
-        bounds = torch.stack([torch.zeros(DIM, dtype=DTYPE), torch.ones(DIM, dtype=DTYPE)])
-        raw = torch.rand(self.raw_samples, q, DIM, dtype=DTYPE)
+        bounds = torch.tensor([list(lower), list(upper)], dtype=DTYPE)
+        raw = bounds[0] + torch.rand(self.raw_samples, q, DIM, dtype=DTYPE) * (bounds[1] - bounds[0])
         with torch.no_grad():
             values = torch.cat([box_acq(chunk) for chunk in raw.split(128)])
         starts, _ = initialize_q_batch(raw, values, self.num_restarts)
