@@ -8,7 +8,7 @@ import statistics
 import pytest
 
 from offboard.opt import space
-from offboard.opt.bo import TrustRegion
+from offboard.opt.bo import TrustRegion, uses_trust_region
 from offboard.opt.engine import run_trials
 from offboard.opt.executors import ExecutorHandle
 from offboard.opt.methods import make_proposer
@@ -112,7 +112,8 @@ def test_bo_trust_region_shrinks_while_model_trials_fail_to_improve(tmp_path):
     def plateau_trial(design, terrain="flat", duration_s=10.0, seed=0, power_model="electrical"):
         return {"efficiency_m_per_j": 0.5, "speed_mps": 0.1, "fell": False}
 
-    records = sorted(run_inline(tmp_path, "bo", plateau_trial, 26, **FAST), key=lambda r: r.index)
+    records = sorted(run_inline(tmp_path, "bo", plateau_trial, 26, trust_region=True, **FAST),
+                     key=lambda r: r.index)
     lengths = [r.proposal["trust_region"]["length"] for r in records if r.proposal["kind"] == "model"]
     assert lengths[0] == TrustRegion().length_init
     assert lengths == sorted(lengths, reverse=True) and lengths[-1] < lengths[0]
@@ -125,6 +126,19 @@ def test_bo_never_proposes_a_design_outside_the_slow_arc_limits(tmp_path):
         assert check_design_dict(r.design, require_morphology=True) == []
     top = max(records, key=lambda r: r.objective[0])
     assert top.design["gait"]["slow_end_deg"] - top.design["gait"]["slow_start_deg"] < 8.0
+
+
+def test_trust_region_is_used_by_default_only_where_the_budget_leaves_room_to_refine(tmp_path):
+    efficiency, pareto = get_objective("efficiency"), get_objective("pareto")
+    assert uses_trust_region(efficiency, 100, 14)
+    assert uses_trust_region(efficiency, 40, 8)
+    assert not uses_trust_region(efficiency, 20, 5)  # the demo: 15 model trials
+    assert not uses_trust_region(pareto, 100, 14)
+    short = run_inline(tmp_path, "bo", hartmann_trial, 8, **FAST)
+    assert [r for r in short if r.proposal["kind"] == "model"]
+    assert not any("trust_region" in r.proposal for r in short)
+    long = run_inline(tmp_path, "bo", hartmann_trial, 8, seed=1, trust_region=True, **FAST)
+    assert all("trust_region" in r.proposal for r in long if r.proposal["kind"] == "model")
 
 
 def test_pareto_bo_grows_the_speed_efficiency_front(tmp_path):

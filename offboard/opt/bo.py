@@ -22,14 +22,15 @@
   iterations) are below BoTorch's tutorial values (10 / 512 / 128 / 200): on a 2-core laptop the
   optimiser's CPU time is taken from the trials, and these settings roughly halve it (about 0.33 s
   of CPU per batch of two instead of 0.58 s, measured in ``docs/notes/issue-7.md``).
-- Trust region (one objective): the acquisition is optimised inside a TuRBO trust region
+- Trust region: for one objective and a budget of at least 28 model trials
+  (``uses_trust_region``), the acquisition is optimised inside a TuRBO trust region
   (``TrustRegion``) centred on the best design observed, its sides scaled by the GP's
   lengthscales; it doubles after 3 improvements in a row and halves after 7 model trials without
   one, and grows back to its initial size when it collapses (the data are kept). With qLogNEI
   over the whole box, BO's median best on stairs was 0.2 % behind CMA-ES's; confined to the
   region it refines the best basin with the model's help and leads both baselines on flat and
-  stairs (figures in ``benchmarks/RESULTS.md``). The hypervolume acquisition of ``pareto`` searches the whole box: a
-  front has no single centre.
+  stairs (figures in ``benchmarks/RESULTS.md``). Short runs (the 20-trial demo) and ``pareto``
+  (a front has no single centre) search the whole box.
 - Determinism: every suggestion seeds torch from (seed, first slot), so the same seed with one
   worker gives the same trials.
 
@@ -137,6 +138,16 @@ class TrustRegion:
         return lower, upper
 
 
+def uses_trust_region(objective: Objective, budget: int, n_init: int) -> bool:
+    """Whether a run searches in a trust region by default: one objective, and at least four
+    times the region's failure tolerance in model trials (28 for 7 parameters), so that it can
+    shrink onto a basin and still have trials left to refine it. With fewer (the 20-trial demo:
+    15) a region around the best of a handful of Sobol points only narrows the search: measured on
+    flat, 5 seeds, median best 0.0729 m/J with the region against 0.0775 without at 20 trials,
+    0.0831 against 0.0809 at 40 (``docs/notes/issue-7.md``)."""
+    return not objective.is_multi and budget - n_init >= 4 * TrustRegion().failure_tol
+
+
 class BoProposer:
     """Asynchronous batch BO over the seven parameters."""
 
@@ -145,7 +156,7 @@ class BoProposer:
     def __init__(self, objective: Objective, seed: int, budget: int, n_init: int | None = None, *,
                  num_restarts: int = 3, raw_samples: int = 128, mc_samples: int = 64,
                  maxiter: int = 30, refit_every: int = 4, min_train: int = 2,
-                 trust_region: bool | TrustRegion = True) -> None:
+                 trust_region: bool | TrustRegion | None = None) -> None:
         self.objective = objective
         self.seed = int(seed)
         self.n_init = initial_design_size(DIM, budget) if n_init is None else int(n_init)
@@ -162,6 +173,8 @@ class BoProposer:
         self._fitted_at: int | None = None
         self._constraints = [(torch.tensor(idx), torch.tensor(coef, dtype=DTYPE), float(rhs))
                              for idx, coef, rhs in linear_constraints()]
+        if trust_region is None:
+            trust_region = uses_trust_region(objective, budget, self.n_init)
         if isinstance(trust_region, TrustRegion):
             self.trust_region: TrustRegion | None = trust_region
         else:
