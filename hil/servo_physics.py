@@ -98,6 +98,11 @@ class ThermalModel:
     resistance_k_per_w: float = 10.0
     time_constant_s: float = 120.0
 
+    def temperature_after(self, temperature_c: float, ambient_c: float, power_w: float, dt_s: float) -> float:
+        """The winding temperature ``dt_s`` later, ``power_w`` of copper loss held meanwhile."""
+        target = ambient_c + power_w * self.resistance_k_per_w
+        return target + (temperature_c - target) * math.exp(-dt_s / self.time_constant_s)
+
 
 @dataclass
 class MotorPlant:
@@ -215,10 +220,7 @@ class MotorPlant:
             self._current = spec.idle_current_a if volts > 0.0 else 0.0
 
     def _heat(self, energy_j: float, dt_s: float) -> None:
-        th = self.thermal
-        mean_power_w = energy_j / dt_s
-        target = self.ambient_c + mean_power_w * th.resistance_k_per_w
-        self._temperature = target + (self._temperature - target) * math.exp(-dt_s / th.time_constant_s)
+        self._temperature = self.thermal.temperature_after(self._temperature, self.ambient_c, energy_j / dt_s, dt_s)
 
     def _cool(self, dt_s: float) -> None:
         if self._temperature != self.ambient_c:

@@ -66,6 +66,7 @@ from offboard.sim.trial import SETTLE_S, hold_start_pose
 from shared.gait_tick import GaitController, default_mounts
 from shared.legs import LEGS, MIRROR_SIGNS
 from shared.schema import Design
+from shared.xl320_motor import winding_current
 
 #: An advance that ends this far behind the wall clock is late: one control tick at 200 Hz.
 LATE_S = 0.005
@@ -105,10 +106,6 @@ class TwinServo:
     @property
     def speed_rad_s(self) -> float:
         return self.world._servo_speed[self.leg_index]
-
-    @property
-    def drive_torque_nm(self) -> float:
-        return self.world._torque[self.leg_index]
 
     @property
     def load_ratio(self) -> float:
@@ -240,12 +237,11 @@ class TwinWorld:
         self._torque = plant.drive_torques_nm()
         self._current = plant.supply_currents_a()
         if dt_s > 0.0:
-            motor, th = plant.motor, self.thermal
-            decay = math.exp(-dt_s / th.time_constant_s)
+            motor = plant.motor
             for servo, tau in zip(self._servos.values(), self._torque):
-                i_w = tau / motor.torque_constant_nm_per_a
-                target = self.ambient_c + i_w * i_w * motor.winding_resistance_ohm * th.resistance_k_per_w
-                servo._temperature_c = target + (servo._temperature_c - target) * decay
+                i_w = winding_current(tau, motor)
+                servo._temperature_c = self.thermal.temperature_after(
+                    servo._temperature_c, self.ambient_c, i_w * i_w * motor.winding_resistance_ohm, dt_s)
 
     def _supply_changed(self) -> None:
         # The MiniRHex's servos share one battery: a brown-out of any is taken as the bus's.
@@ -303,7 +299,6 @@ class TwinBus(SimulatedBus):
         self.lag_s = 0.0
         self.max_lag_s = 0.0
         self.late_advances = 0
-        self.stepping_s = 0.0
         self.load = 0.0
         self._window_cost = self._window_span = 0.0
         self._warned_at = -math.inf
@@ -331,7 +326,6 @@ class TwinBus(SimulatedBus):
             if span <= 0.0:
                 return
             cost = self.cost_clock() - c0
-            self.stepping_s += cost
             self._window_cost += cost
             self._window_span += span
             if self._window_span >= LOAD_WINDOW_S:

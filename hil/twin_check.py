@@ -37,7 +37,7 @@ from pathlib import Path
 from typing import Any
 
 from firmware_py.errors import RobotError
-from hil.suite.harness import SimulatedHardware, module_cmd, start_robot, start_service
+from hil.suite.harness import TOLERANT_MAX_BUS_FAILURES, SimulatedHardware, module_cmd, start_robot, start_service
 from offboard.sim import scoring
 from shared.schema import Design
 
@@ -47,7 +47,7 @@ DEFAULT_SETTLE_S = 2.0
 #: What a check may cost in bus faults: the runtime retries a read in the tick and tolerates
 #: this many failed exchanges in a row (on a busy shared computer the bus process can be
 #: descheduled for a tenth of a second, which real servos never are; see hil/suite/harness.py).
-MAX_BUS_FAILURES = 40
+MAX_BUS_FAILURES = TOLERANT_MAX_BUS_FAILURES
 
 
 class TwinCheckError(RuntimeError):

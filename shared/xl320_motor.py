@@ -110,8 +110,6 @@ def supply_current(drive_torque_nm: float, speed_rad_s: float, supply_v: float, 
     return (supply_power(drive_torque_nm, speed_rad_s, spec) + idle_power(supply_v, spec)) / supply_v
 
 
-
-
 def servo_group_powers(command_ratios: list[float], speeds_rad_s: list[float], supply_v: float,
                        torque_enabled: list[bool] | None = None,
                        spec: MotorSpec = XL320) -> tuple[float, float, float]:

@@ -201,13 +201,18 @@ class Robot:
         return self.service.log.read_text(errors="replace")
 
 
+#: Consecutive failed exchanges before a bus fault, for the suite's long-lived robots and the twin
+#: check (the runtime's default is 5; see ``tolerant_config``).
+TOLERANT_MAX_BUS_FAILURES = 40
+
+
 def tolerant_config(hw: SimulatedHardware) -> Path:
     """A robot config for the long-lived robots of the suite: the defaults, except that a bus fault
     needs 40 consecutive failed exchanges instead of 5. On a shared, busy test machine the simulated
     bus process can be descheduled for a tenth of a second, which the real servos never are; the
     fault tests keep the default and show that a dead servo still stops the legs."""
     path = hw.workdir / "tolerant-robot.toml"
-    path.write_text("[loop]\nmax_bus_failures = 40\n")
+    path.write_text(f"[loop]\nmax_bus_failures = {TOLERANT_MAX_BUS_FAILURES}\n")
     return path
 
 

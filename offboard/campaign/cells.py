@@ -13,13 +13,12 @@ from __future__ import annotations
 
 import hashlib
 import json
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from offboard.opt.runlog import json_safe
+from offboard.opt.runlog import finite_number, json_safe
 from shared.durable import AppendLog, Lines, read_lines
 from shared.schema import Design
 
@@ -59,12 +58,7 @@ class CellRecord:
 
     def metric(self, name: str) -> float | None:
         """A finite number from the metrics, else None."""
-        if not self.ok:
-            return None
-        value = self.metrics.get(name)
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-            return None
-        return float(value)
+        return finite_number(self.metrics.get(name)) if self.ok else None
 
     @property
     def fell(self) -> bool:

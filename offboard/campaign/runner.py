@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
-from offboard.opt.executors import ExecutorHandle, open_executor
+from offboard.opt.executors import open_executor
 from offboard.opt.runlog import TrialRecord, json_safe, read_log
 from offboard.opt.study import (
     LOG_FILE,
@@ -39,6 +39,7 @@ from offboard.opt.study import (
     check_terrain,
     design_of,
     load_evaluator,
+    nominal_settings,
     run_study,
 )
 from shared.durable import AppendLog, atomic_write, read_lines, write_json_atomic
@@ -106,8 +107,7 @@ def study_state(folder: Path, config: StudyConfig) -> str:
     records = read_log(folder / LOG_FILE).records
     if not {r.index for r in records} >= set(range(config.trials)) or summary.get("trials") != len(records):
         return STATE_PARTIAL
-    key = {k: getattr(config, k) for k in ("terrain", "seed", "duration_s", "power_model", "evaluator")}
-    if not isinstance(nominal, dict) or nominal.get("settings") != key:
+    if not isinstance(nominal, dict) or nominal.get("settings") != nominal_settings(config):
         return STATE_PARTIAL
     return STATE_FINISHED
 
@@ -138,12 +138,6 @@ def read_sessions(out: Path) -> list[dict[str, Any]]:
     return lines
 
 
-def _handle(workers: int | None, scheduler: str | None, executor_kind: str | None) -> ExecutorHandle:
-    if executor_kind:
-        return ExecutorHandle(executor_kind, workers=workers, scheduler=scheduler)
-    return open_executor(workers=workers, scheduler=scheduler)
-
-
 def run_campaign(config: CampaignConfig, out_dir: str | Path, *, resume: bool = False, workers: int | None = None,
                  scheduler: str | None = None, executor_kind: str | None = None, show_progress: bool = True,
                  stream: IO[str] | None = None, export: bool = True,
@@ -157,7 +151,7 @@ def run_campaign(config: CampaignConfig, out_dir: str | Path, *, resume: bool = 
         check_terrain(spec.config)
     seeded = seeded_terrains(config.evaluator, config.terrains)
     if scheduler and not executor_kind:
-        with _handle(workers, scheduler, None):
+        with open_executor(workers, scheduler):
             pass  # an unreachable scheduler is said before any folder is made
     prepare(out, config, resume)
     start_unix, start = time.time(), time.perf_counter()
@@ -200,12 +194,12 @@ def run_campaign(config: CampaignConfig, out_dir: str | Path, *, resume: bool = 
                   f"{len(plans)} cells ({reused} finished earlier)", file=say, flush=True)
         new_cells = 0
         if any(p.key not in log.cells for p in plans):
-            with _handle(workers, scheduler, executor_kind) as handle:
+            with open_executor(workers, scheduler, kind=executor_kind) as handle:
                 new_cells = run_cells(plans, evaluator, config, handle, log, stream=stream, quiet=not show_progress)
         matrix = build_matrix(list(cross), own, config, seeds, plans, log, METRIC_OF_OBJECTIVE[compared])
 
     rows = tuple(paper_rows(config, outcomes))
-    design_paths = write_designs(out, config, outcomes, designs, matrix, by_name, export)
+    design_paths = write_designs(out, designs, matrix, by_name, export)
     wall_s = time.perf_counter() - start
     _log_session(out, {"event": "end", "unix": time.time(), "start_unix": start_unix, "wall_s": wall_s,
                        "new_trials": sum(o.new_trials for o in outcomes), "new_cells": new_cells})
@@ -231,8 +225,8 @@ def paper_rows(config: CampaignConfig, outcomes: Sequence[StudyOutcome]) -> list
     return rows
 
 
-def write_designs(out: Path, config: CampaignConfig, outcomes: Sequence[StudyOutcome], designs: Mapping[str, Design],
-                  matrix: CrossMatrix, by_name: Mapping[str, StudyOutcome], export: bool) -> dict[str, Path]:
+def write_designs(out: Path, designs: Mapping[str, Design], matrix: CrossMatrix,
+                  by_name: Mapping[str, StudyOutcome], export: bool) -> dict[str, Path]:
     """``designs/NAME.json`` (pushable; meta says terrain, objective, metrics, cross-evaluation) and
     ``whegs/NAME/`` for every study's best design."""
     folder = out / "designs"

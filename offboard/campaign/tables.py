@@ -9,12 +9,12 @@ cross-evaluation matrix is read from ``crosseval.jsonl`` (means over each terrai
 from __future__ import annotations
 
 import csv
-import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from offboard.opt.runlog import finite_number
 from shared.schema import PARAMETERS
 
 from .crosseval import NOMINAL, CrossMatrix
@@ -28,15 +28,8 @@ SUMMARY_COLUMNS = ("terrain", "eop_efficiency_m_per_j", "eop_speed_mps", "eop_fe
                    "eop_over_nominal_efficiency", "sop_over_nominal_speed")
 
 
-def number(value: Any) -> float | None:
-    """A finite float, or None for anything else (missing, NaN, a flag)."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        return None
-    return float(value)
-
-
 def _ratio(a: Any, b: Any) -> float | None:
-    a, b = number(a), number(b)
+    a, b = finite_number(a), finite_number(b)
     if a is None or not b:
         return None
     return a / b
@@ -72,7 +65,7 @@ class PaperRow:
             value = m.get(key)
             if key == "fell":
                 return "" if value is None else int(bool(value))
-            value = number(value)
+            value = finite_number(value)
             return "" if value is None else repr(value)
 
         ratio = lambda r: "" if r is None else repr(r)  # noqa: E731
@@ -87,7 +80,7 @@ class PaperRow:
 
 
 def fmt(value: Any, digits: int = 4) -> str:
-    value = number(value)
+    value = finite_number(value)
     return "-" if value is None else f"{value:.{digits}g}"
 
 

@@ -145,7 +145,7 @@ def uses_trust_region(objective: Objective, budget: int, n_init: int) -> bool:
     15) a region around the best of a handful of Sobol points only narrows the search: measured on
     flat, 5 seeds, median best 0.0729 m/J with the region against 0.0775 without at 20 trials,
     0.0831 against 0.0809 at 40 (``docs/notes/issue-7.md``)."""
-    return not objective.is_multi and budget - n_init >= 4 * TrustRegion().failure_tol
+    return not objective.is_multi and budget - n_init >= 4 * TrustRegion.failure_tol
 
 
 class BoProposer:
@@ -187,12 +187,12 @@ class BoProposer:
     def observe(self, record: TrialRecord) -> None:
         self._x.append(tuple(record.x))
         self._y.append(tuple(record.objective) if record.ok and record.objective is not None else None)
-        if self.objective.is_multi:
+        if self.trust_region is None:
             return
         value = self._y[-1][0] if self._y[-1] is not None else None
         improved = value is not None and (self._best is None or value > self._best + 1e-3 * abs(self._best))
         # Only the region's own proposals move it: the Sobol start says where it begins.
-        if self.trust_region is not None and record.proposal.get("kind") == "model":
+        if record.proposal.get("kind") == "model":
             self.trust_region.record(improved)
         if value is not None and (self._best is None or value > self._best):
             self._best, self._best_x = value, tuple(record.x)

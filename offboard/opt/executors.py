@@ -123,8 +123,12 @@ class ExecutorHandle:
         self.close(cancel=exc_type is not None)
 
 
-def open_executor(workers: int | None = None, scheduler: str | None = None) -> ExecutorHandle:
-    """A Dask executor when ``scheduler`` names one, otherwise a local process pool."""
+def open_executor(workers: int | None = None, scheduler: str | None = None,
+                  kind: str | None = None) -> ExecutorHandle:
+    """The executor ``kind`` when given (tests: ``inline``); otherwise a Dask executor when
+    ``scheduler`` names one, or a local process pool."""
+    if kind:
+        return ExecutorHandle(kind, workers=workers, scheduler=scheduler)
     if scheduler:
         return ExecutorHandle("dask", workers=workers, scheduler=scheduler)
     return ExecutorHandle("process", workers=workers)

@@ -14,6 +14,7 @@ the search away without inventing an outlier that would wreck the GP's output sc
 from __future__ import annotations
 
 import math
+import statistics
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -146,8 +147,6 @@ def clip_low_tail(values: Sequence[Sequence[float]]) -> list[tuple[float, ...]]:
     columns = list(zip(*values))
     floors = []
     for col in columns:
-        ordered = sorted(col)
-        mid = len(ordered) // 2
-        median = ordered[mid] if len(ordered) % 2 else 0.5 * (ordered[mid - 1] + ordered[mid])
-        floors.append(median - (ordered[-1] - median))
+        median = statistics.median(col)
+        floors.append(median - (max(col) - median))
     return [tuple(max(v, f) for v, f in zip(row, floors)) for row in values]

@@ -8,7 +8,6 @@ display needed).
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -17,7 +16,7 @@ from shared.schema import PARAMETERS, nominal_design
 
 from .objectives import hypervolume_2d
 from .progress import format_duration
-from .runlog import TrialRecord
+from .runlog import TrialRecord, finite_number
 
 PREFERRED_METRICS = ("distance_m", "speed_mps", "mean_power_w", "energy_j", "efficiency_m_per_j",
                      "cost_of_transport", "fell", "flipped")
@@ -26,7 +25,7 @@ NOT_METRICS = ("seed", "duration_s", "terrain", "power_model")
 
 
 def _number(value: Any) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+    return finite_number(value) is not None
 
 
 def _fmt(value: Any) -> str:

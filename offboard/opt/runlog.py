@@ -24,6 +24,13 @@ STATUS_OK = "ok"
 STATUS_FAILED = "failed"
 
 
+def finite_number(value: Any) -> float | None:
+    """A finite float, or None for anything else (missing, NaN, infinite, a flag, a string)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        return None
+    return float(value)
+
+
 def json_safe(value: Any) -> Any:
     """Plain JSON types (metrics from any evaluator); numpy scalars become Python numbers and non-finite floats become None."""
     if isinstance(value, bool) or value is None or isinstance(value, str):
@@ -141,9 +148,17 @@ class TrialRecord:
 @dataclass(frozen=True)
 class LogContents:
     records: tuple[TrialRecord, ...]
-    good_bytes: int          # length of the file up to and including the last complete line
-    torn_tail: bytes         # bytes after the last newline (a line cut by a kill), usually empty
-    lines: Lines | None = None
+    lines: Lines             # the file's complete lines and its torn tail, as read
+
+    @property
+    def good_bytes(self) -> int:
+        """Length of the file up to and including the last complete line."""
+        return self.lines.good_bytes
+
+    @property
+    def torn_tail(self) -> bytes:
+        """Bytes after the last newline (a line cut by a kill), usually empty."""
+        return self.lines.torn_tail
 
 
 def read_log(path: str | Path) -> LogContents:
@@ -161,7 +176,7 @@ def read_log(path: str | Path) -> LogContents:
             raise RunLogError(f"{path}:{number}: trial {record.index} appears twice")
         seen.add(record.index)
         records.append(record)
-    return LogContents(tuple(records), lines.good_bytes, lines.torn_tail, lines)
+    return LogContents(tuple(records), lines)
 
 
 class RunLog:

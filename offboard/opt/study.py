@@ -199,11 +199,16 @@ def design_of(record: TrialRecord, config: StudyConfig, role: str) -> Design:
     return Design(design.gait, design.morphology, meta)
 
 
+def nominal_settings(config: StudyConfig) -> dict[str, Any]:
+    """What the nominal trial of a run depends on: the key of its cache in ``nominal.json``."""
+    return {k: getattr(config, k) for k in ("terrain", "seed", "duration_s", "power_model", "evaluator")}
+
+
 def evaluate_nominal(out: Path, config: StudyConfig, handle: ExecutorHandle,
                      evaluator: Callable[..., Mapping[str, Any]]) -> Mapping[str, Any] | None:
     """The nominal robot on the run's terrain and seed, cached in ``nominal.json``."""
     path = out / "nominal.json"
-    key = {k: getattr(config, k) for k in ("terrain", "seed", "duration_s", "power_model", "evaluator")}
+    key = nominal_settings(config)
     try:
         cached = json.loads(path.read_text())
         if cached.get("settings") == key:
@@ -227,10 +232,7 @@ def run_study(config: StudyConfig, out_dir: str | Path, *, resume: bool = False,
     if resume:
         read_config(out)  # nothing to resume is said before connecting anywhere
     # The executor first: an unreachable scheduler must not leave a half-made run folder behind.
-    if executor_kind:
-        handle = ExecutorHandle(executor_kind, workers=workers, scheduler=scheduler)
-    else:
-        handle = open_executor(workers=workers, scheduler=scheduler)
+    handle = open_executor(workers=workers, scheduler=scheduler, kind=executor_kind)
     try:
         config = prepare(out, config, resume)
     except BaseException:
