@@ -34,7 +34,6 @@ from offboard.opt.runlog import TrialRecord, json_safe, read_log
 from offboard.opt.study import (
     LOG_FILE,
     RUN_FILE,
-    StudyConfig,
     best_record,
     check_terrain,
     design_of,
@@ -92,32 +91,27 @@ class CampaignResult:
         return [s.spec.name for s in self.studies if s.best is None]
 
 
-def study_state(folder: Path, config: StudyConfig) -> str:
+def study_state(spec: StudySpec, folder: Path) -> tuple[str, StudyOutcome | None]:
     """``new`` (nothing there), ``finished`` (every slot logged and the outputs written for exactly
-    these settings) or ``partial`` (anything else: ``run_study`` resumes it)."""
+    these settings; its outcome, read from the folder, comes with it) or ``partial`` (anything
+    else: ``run_study`` resumes it)."""
+    config = spec.config
     if not (folder / RUN_FILE).exists() and not (folder / LOG_FILE).exists():
-        return STATE_NEW
+        return STATE_NEW, None
     try:
         summary = json.loads((folder / "summary.json").read_text())
         nominal = json.loads((folder / "nominal.json").read_text())
     except (OSError, ValueError):
-        return STATE_PARTIAL
+        return STATE_PARTIAL, None
     if not isinstance(summary, dict) or summary.get("config") != json_safe(config.to_dict()):
-        return STATE_PARTIAL
+        return STATE_PARTIAL, None
     records = read_log(folder / LOG_FILE).records
     if not {r.index for r in records} >= set(range(config.trials)) or summary.get("trials") != len(records):
-        return STATE_PARTIAL
+        return STATE_PARTIAL, None
     if not isinstance(nominal, dict) or nominal.get("settings") != nominal_settings(config):
-        return STATE_PARTIAL
-    return STATE_FINISHED
-
-
-def _finished_outcome(spec: StudySpec, folder: Path) -> StudyOutcome:
-    records = read_log(folder / LOG_FILE).records
-    summary = json.loads((folder / "summary.json").read_text())
-    nominal = json.loads((folder / "nominal.json").read_text()).get("metrics")
-    return StudyOutcome(spec, folder, records, best_record(records, spec.config.objective_spec), nominal,
-                        STATE_FINISHED, 0, summary.get("wall_s_this_session"))
+        return STATE_PARTIAL, None
+    return STATE_FINISHED, StudyOutcome(spec, folder, records, best_record(records, config.objective_spec),
+                                        nominal.get("metrics"), STATE_FINISHED, 0, summary.get("wall_s_this_session"))
 
 
 def _log_session(out: Path, entry: Mapping[str, Any]) -> None:
@@ -136,6 +130,27 @@ def read_sessions(out: Path) -> list[dict[str, Any]]:
         if isinstance(obj, dict):
             lines.append(obj)
     return lines
+
+
+@dataclass(frozen=True)
+class SessionTotals:
+    """What ``sessions.jsonl`` says of the campaign's sessions: how many started and ended, and
+    the wall time of those that ended (a killed session writes no end line)."""
+
+    started: int
+    ended: int
+    wall_s: float
+
+    @property
+    def interrupted(self) -> int:
+        return self.started - self.ended
+
+
+def session_totals(out: Path) -> SessionTotals:
+    sessions = read_sessions(out)
+    ended = [s for s in sessions if s.get("event") == "end"]
+    return SessionTotals(sum(1 for s in sessions if s.get("event") == "start"), len(ended),
+                         sum(float(s.get("wall_s", 0.0)) for s in ended))
 
 
 def run_campaign(config: CampaignConfig, out_dir: str | Path, *, resume: bool = False, workers: int | None = None,
@@ -160,12 +175,12 @@ def run_campaign(config: CampaignConfig, out_dir: str | Path, *, resume: bool = 
     outcomes: list[StudyOutcome] = []
     for number, spec in enumerate(specs, start=1):
         folder = out / STUDIES_DIR / spec.name
-        state = study_state(folder, spec.config)
+        state, finished = study_state(spec, folder)
         if show_progress:
             what = {STATE_NEW: "starting", STATE_PARTIAL: "resuming", STATE_FINISHED: "finished earlier, kept"}[state]
             print(f"[{number}/{len(specs)}] {spec.objective} on {spec.terrain}: {what} ({folder})", file=say, flush=True)
-        if state == STATE_FINISHED:
-            outcomes.append(_finished_outcome(spec, folder))
+        if finished is not None:
+            outcomes.append(finished)
             continue
         result = run_study(spec.config, folder, resume=state == STATE_PARTIAL, workers=workers, scheduler=scheduler,
                            executor_kind=executor_kind, show_progress=show_progress, stream=stream, export=False,
@@ -284,8 +299,8 @@ def write_outputs(result: CampaignResult, seeds: Mapping[str, Sequence[int]]) ->
     outputs["crosseval_csv"], outputs["crosseval_matrix"] = write_matrix_csvs(
         out / "crosseval.csv", out / "crosseval_matrix.csv", result.matrix)
     outputs["heatmap"] = plot_heatmap(out / "crosseval.png", result.matrix)
-    outputs["summary_md"] = write_summary_md(out / "summary.md", result, seeds)
-    sessions = read_sessions(out)
+    totals = session_totals(out)
+    outputs["summary_md"] = write_summary_md(out / "summary.md", result, seeds, totals)
     machine = {
         "config": result.config.to_dict(),
         "command": command_line(result.config),
@@ -304,10 +319,9 @@ def write_outputs(result: CampaignResult, seeds: Mapping[str, Sequence[int]]) ->
                                   "state_found": s.state, "new_trials": s.new_trials, "wall_s": s.wall_s,
                                   "trial_cpu_s": sum(r.cpu_s for r in s.records)}
                     for s in result.studies},
-        "wall_s_sessions": sum(float(s.get("wall_s", 0.0)) for s in sessions if s.get("event") == "end"),
-        "sessions": len([s for s in sessions if s.get("event") == "start"]),
-        "sessions_interrupted": len([s for s in sessions if s.get("event") == "start"])
-        - len([s for s in sessions if s.get("event") == "end"]),
+        "wall_s_sessions": totals.wall_s,
+        "sessions": totals.started,
+        "sessions_interrupted": totals.interrupted,
         "missing_designs": result.missing,
     }
     write_json_atomic(out / "campaign_summary.json", json_safe(machine))

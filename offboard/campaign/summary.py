@@ -19,19 +19,16 @@ from .heatmap import METRIC_LABELS
 from .tables import matrix_markdown, paper_table_markdown, parameters_markdown, specialisation_lines
 
 if TYPE_CHECKING:
-    from .runner import CampaignResult
+    from .runner import CampaignResult, SessionTotals
 
 
-def write_summary_md(path: Path, result: CampaignResult, seeds: Mapping[str, Sequence[int]]) -> Path:
+def write_summary_md(path: Path, result: CampaignResult, seeds: Mapping[str, Sequence[int]],
+                     totals: SessionTotals) -> Path:
     from shared.schema import load_design
 
-    from .runner import command_line, read_sessions
+    from .runner import command_line
 
     config, matrix = result.config, result.matrix
-    sessions = read_sessions(result.out_dir)
-    ended = [s for s in sessions if s.get("event") == "end"]
-    started = [s for s in sessions if s.get("event") == "start"]
-    wall = sum(float(s.get("wall_s", 0.0)) for s in ended)
     lines = ["# Campaign: EOP and SOP on each terrain, and the cross-evaluation", ""]
     lines += ["| setting | value |", "|---|---|",
               f"| command | `{command_line(config)}` |",
@@ -44,8 +41,8 @@ def write_summary_md(path: Path, result: CampaignResult, seeds: Mapping[str, Seq
               f"| evaluator | `{config.evaluator}` |",
               "| cross-evaluation seeds | " + "; ".join(f"{t}: {' '.join(str(s) for s in seeds[t])}"
                                                    for t in config.terrains) + " |",
-              f"| wall time | {format_duration(wall)} over {len(ended)} finished session(s)"
-              + (f" ({len(started) - len(ended)} interrupted session(s) not counted)" if len(started) > len(ended)
+              f"| wall time | {format_duration(totals.wall_s)} over {totals.ended} finished session(s)"
+              + (f" ({totals.interrupted} interrupted session(s) not counted)" if totals.interrupted > 0
                  else "") + " |", ""]
 
     lines += ["## The paper's table", "",
