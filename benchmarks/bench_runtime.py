@@ -36,10 +36,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from firmware_py.link.client import LinkClient  # noqa: E402
-from firmware_py.link.framing import encode_frame  # noqa: E402
-from firmware_py.link.messages import Request, encode_request  # noqa: E402
-from firmware_py.link.transport import open_transport  # noqa: E402
+from shared.link.client import LinkClient  # noqa: E402
+from shared.link.framing import encode_frame  # noqa: E402
+from shared.link.messages import Request, encode_request  # noqa: E402
+from shared.link.transport import open_transport  # noqa: E402
 from shared.schema import Design, Gait, nominal_design  # noqa: E402
 
 CLK_TCK = os.sysconf("SC_CLK_TCK")

@@ -107,7 +107,7 @@ def evaluate_old_start(design, seconds: float) -> dict:
 
 def evaluate_unquantised(design, seconds: float) -> dict:
     """``evaluate`` with exact sensor angles (the 60 deg blind arc kept)."""
-    from firmware_py.xl320.units import SENSOR_RANGE_RAD
+    from shared.xl320_units import SENSOR_RANGE_RAD
 
     sensed = trial_module.sensed_servo_angle
     trial_module.sensed_servo_angle = lambda a: None if a % (2 * math.pi) > SENSOR_RANGE_RAD or a == 0.0 else a

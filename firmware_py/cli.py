@@ -7,6 +7,7 @@ from collections.abc import Sequence
 
 from firmware_py.errors import RobotError
 from shared import cli
+from shared.link.errors import LinkError
 
 COMMANDS = (
     "firmware_py.commands.preview",
@@ -17,7 +18,7 @@ COMMANDS = (
 
 
 # Errors of the runtime's devices reach the user as one clear line, not a traceback.
-cli.USER_ERRORS.append(RobotError)
+cli.USER_ERRORS.extend((RobotError, LinkError))
 
 
 def main(argv: Sequence[str] | None = None) -> int:

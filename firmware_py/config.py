@@ -16,10 +16,10 @@ from pathlib import Path
 from typing import Any
 
 from firmware_py.errors import ConfigError
-from firmware_py.xl320.units import DEFAULT_ZERO_OFFSET_RAD
 from shared.leg_control import Gains
 from shared.legs import LEGS
 from shared.schema import MORPHOLOGY_PARAMETERS, Morphology, nominal_morphology
+from shared.xl320_units import DEFAULT_ZERO_OFFSET_RAD
 
 MODES = ("walk", "stand", "stop")
 

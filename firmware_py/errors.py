@@ -23,9 +23,5 @@ class PowerSensorError(RobotError):
     """The power monitor: I2C trouble, an unknown chip, a lost calibration."""
 
 
-class LinkError(RobotError):
-    """The laptop link: framing, authentication, refusals."""
-
-
 class ConfigError(RobotError, ValueError):
     """The robot's configuration file is missing, malformed or inconsistent."""

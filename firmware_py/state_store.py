@@ -114,7 +114,7 @@ class StateStore:
         except DesignError as exc:
             raise ValueError(str(exc)) from exc
 
-    # The link's replay counter (``firmware_py.link.auth.CounterStore``).
+    # The link's replay counter (``shared.link.auth.CounterStore``).
 
     def load_counter(self) -> int:
         try:

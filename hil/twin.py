@@ -6,7 +6,7 @@ register, capped by its torque limit; torque enable honoured) is held on the MuJ
 the leg that servo drives. ``plant(slot)`` hands the simulated servo (``hil.xl320_sim``) a
 ``TwinServo`` whose position, speed, load, current, voltage and temperature come from the
 simulation; the servo's own register code turns them into readings (0.29 deg quantisation, 0 or
-1023 in the blind arc: ``firmware_py.xl320.units``), exactly what the runtime's driver decodes.
+1023 in the blind arc: ``shared.xl320_units``), exactly what the runtime's driver decodes.
 
 Time: the bus advances its world on the monotonic clock, in steps of at most 5 ms between packets.
 MuJoCo steps whole 1 ms physics steps; the remainder of each advance is carried into the next, so

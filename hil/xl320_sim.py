@@ -27,7 +27,8 @@ import math
 
 from firmware_py.xl320 import control_table as ct
 from firmware_py.xl320 import protocol as p
-from firmware_py.xl320.units import (
+from hil.servo_physics import PlantCommand, ServoPlant
+from shared.xl320_units import (
     DIRECTION_BIT,
     MAGNITUDE_MASK,
     RAD_PER_POSITION_UNIT,
@@ -37,7 +38,6 @@ from firmware_py.xl320.units import (
     servo_angle_to_raw,
     volts_to_raw,
 )
-from hil.servo_physics import PlantCommand, ServoPlant
 
 DEFAULT_FIRMWARE_VERSION = 29  # what the simulated servo reports; any byte would do
 BOOT_TIME_S = 0.05

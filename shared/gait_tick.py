@@ -4,7 +4,7 @@ The robot's runtime and the MuJoCo trial both call this, at ``Gains.control_rate
 simulated robot is driven by the same code as the real one. Per leg, the tick
 
 1. turns the servo-frame reading (rad, or None while the sensor is blind) into the leg frame
-   (``servo = mirror_sign * leg + zero_offset``, the mounting of ``firmware_py.xl320.units``),
+   (``servo = mirror_sign * leg + zero_offset``, the mounting of ``shared.xl320_units``),
 2. runs ``shared.leg_control.leg_command`` against the Buehler clock's target,
 3. mirrors the leg-frame output ratio back to the servo frame (right-side servos are mounted
    mirrored, so their speed commands are negated).
@@ -19,11 +19,11 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
-from firmware_py.xl320.units import DEFAULT_ZERO_OFFSET_RAD, dead_zone_centre_leg
 from shared.buehler import BuehlerClock, clock_for
 from shared.leg_control import DEFAULT_GAINS, Gains, LegState, leg_command
 from shared.legs import LEGS
 from shared.schema import Gait
+from shared.xl320_units import DEFAULT_ZERO_OFFSET_RAD, dead_zone_centre_leg
 
 _PI = math.pi
 _TWO_PI = 2.0 * math.pi
@@ -74,7 +74,7 @@ def servo_commands(targets: Sequence[tuple[float, float]], readings_servo_rad: S
     command = leg_command
     for (target, rate), reading, state, mount in zip(targets, readings_servo_rad, states, mounts):
         sign = mount.mirror_sign
-        # servo_to_leg_angle of firmware_py.xl320.units, written out (six legs at 200 Hz)
+        # servo_to_leg_angle of shared.xl320_units, written out (six legs at 200 Hz)
         measured = None if reading is None else (sign * (reading - mount.zero_offset_rad) + _PI) % _TWO_PI - _PI
         ratio, state = command(target, rate, measured, mount.dead_zone_centre_leg_rad, kp_per_s, state, gains)
         ratios.append(sign * ratio)

@@ -67,7 +67,7 @@ def leg_command(target_rad: float, target_rate_rad_s: float, measured_rad: float
 
     ``measured_rad`` is the leg-frame angle read from the servo, or None when the sensor is blind.
     ``dead_zone_centre_rad`` is the leg-frame angle at the middle of that leg's blind arc (it
-    depends on how the servo is mounted; see ``firmware_py.xl320.units``).
+    depends on how the servo is mounted; see ``shared.xl320_units``).
     """
     if measured_rad is not None and state.recovering:
         clear = abs(wrap_angle(measured_rad - dead_zone_centre_rad))

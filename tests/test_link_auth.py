@@ -6,8 +6,9 @@ import os
 
 import pytest
 
-from firmware_py.link import messages
-from firmware_py.link.auth import (
+from firmware_py.state_store import StateStore
+from shared.link import messages
+from shared.link.auth import (
     KIND_REPLY,
     ClientAuth,
     MemoryCounterStore,
@@ -16,8 +17,7 @@ from firmware_py.link.auth import (
     seal,
     write_new_key,
 )
-from firmware_py.link.errors import AuthError, KeyFileError
-from firmware_py.state_store import StateStore
+from shared.link.errors import AuthError, KeyFileError
 
 KEY = bytes(range(32))
 

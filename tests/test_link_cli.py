@@ -5,8 +5,8 @@ from __future__ import annotations
 import pytest
 
 from firmware_py.cli import main as robot_main
-from firmware_py.link.transport import PtyTransport
 from offboard.cli import main as codesign_main
+from shared.link.transport import PtyTransport
 
 
 @pytest.fixture

@@ -9,8 +9,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from firmware_py.link.errors import FrameError
-from firmware_py.link.framing import (
+from shared.link.errors import FrameError
+from shared.link.framing import (
     MAX_ENCODED,
     MAX_PAYLOAD,
     FrameDecoder,

@@ -6,9 +6,9 @@ import json
 
 import pytest
 
-from firmware_py.link import messages
-from firmware_py.link.errors import MessageError
-from firmware_py.link.messages import Request, decode_reply, decode_request, encode_request
+from shared.link import messages
+from shared.link.errors import MessageError
+from shared.link.messages import Request, decode_reply, decode_request, encode_request
 from shared.schema import SCHEMA_ID, nominal_design
 
 

@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-from firmware_py.link import messages
-from firmware_py.link.auth import ClientAuth, MemoryCounterStore, RobotAuth
-from firmware_py.link.framing import FrameDecoder, encode_frame
-from firmware_py.link.messages import Refusal, Request, decode_reply, encode_request
+from shared.link import messages
+from shared.link.auth import ClientAuth, MemoryCounterStore, RobotAuth
+from shared.link.framing import FrameDecoder, encode_frame
+from shared.link.messages import Refusal, Request, decode_reply, encode_request
 
 KEY = b"k" * 32
 

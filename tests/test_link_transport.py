@@ -8,13 +8,13 @@ import uuid
 
 import pytest
 
-from firmware_py.link import messages
-from firmware_py.link.auth import MemoryCounterStore, RobotAuth
-from firmware_py.link.client import LinkClient
-from firmware_py.link.errors import LinkTimeoutError, RefusedError, TransportError
-from firmware_py.link.messages import Refusal
 from firmware_py.link.server import LinkServer
-from firmware_py.link.transport import CanTransport, PtyTransport, Transport, open_transport, parse_can_url
+from shared.link import messages
+from shared.link.auth import MemoryCounterStore, RobotAuth
+from shared.link.client import LinkClient
+from shared.link.errors import LinkTimeoutError, RefusedError, TransportError
+from shared.link.messages import Refusal
+from shared.link.transport import CanTransport, PtyTransport, Transport, open_transport, parse_can_url
 from shared.schema import Design, Gait, nominal_design
 
 KEY = b"s" * 32
@@ -159,7 +159,7 @@ def test_can_lost_frame_damages_one_link_frame_only_and_duplicates_are_dropped()
     channel = f"rhex-{uuid.uuid4().hex}"
     tx_bus = can.Bus(interface="virtual", channel=channel)
     rx = CanTransport(can.Bus(interface="virtual", channel=channel), tx_id=0x10, rx_id=0x11)
-    from firmware_py.link.framing import FrameDecoder, encode_frame
+    from shared.link.framing import FrameDecoder, encode_frame
 
     frames = [can.Message(arbitration_id=0x11, data=bytes([seq]) + chunk, is_extended_id=False)
               for seq, chunk in enumerate(_chunks(encode_frame(b"A" * 30) + encode_frame(b"B" * 10)))]

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import pytest
 
-from firmware_py.link import messages
-from firmware_py.link.messages import Refusal
 from firmware_py.runtime.acceptance import accept_design
+from shared.link import messages
+from shared.link.messages import Refusal
 from shared.schema import check_design_dict, nominal_design, nominal_morphology
 
 INSTALLED = nominal_morphology()

@@ -15,12 +15,9 @@ from dataclasses import replace
 import pytest
 
 from firmware_py.config import RobotConfig
-from firmware_py.link import messages
-from firmware_py.link.messages import Refusal, Request
 from firmware_py.runtime.robot import Runtime
 from firmware_py.state_store import StateStore
 from firmware_py.xl320.driver import ServoBus
-from firmware_py.xl320.units import servo_to_leg_angle
 from hil.bus_faults import parse_fault
 from hil.bus_sim import SimulatedBus
 from hil.serial_handlers.protocol_rhexsim import unregister_bus, url_for
@@ -28,7 +25,10 @@ from hil.sim_time import PortTime, SimClock
 from shared.buehler import clock_for
 from shared.leg_control import wrap_angle
 from shared.legs import PHASE_OFFSETS
+from shared.link import messages
+from shared.link.messages import Refusal, Request
 from shared.schema import Design, Gait, nominal_design
+from shared.xl320_units import servo_to_leg_angle
 
 FAST = Gait(1.0, 0.5, -10.0, 50.0)
 

@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from firmware_py.xl320 import units
+from shared import xl320_units as units
 from shared.leg_control import DEFAULT_GAINS, LegState, leg_command, wrap_angle
 from shared.xl320_motor import XL320, drive_torque, supply_power, winding_current
 

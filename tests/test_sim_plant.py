@@ -8,7 +8,6 @@ import mujoco
 import numpy as np
 import pytest
 
-from firmware_py.xl320.units import DEFAULT_ZERO_OFFSET_RAD, servo_to_leg_angle
 from offboard.sim import materials
 from offboard.sim.plant import PlantError, RobotPlant
 from offboard.sim.trial import sensor_readings
@@ -16,6 +15,7 @@ from shared.gait_tick import GaitController
 from shared.legs import LEGS
 from shared.schema import nominal_design
 from shared.xl320_motor import XL320, drive_torque, idle_power, supply_power
+from shared.xl320_units import DEFAULT_ZERO_OFFSET_RAD, servo_to_leg_angle
 
 
 @pytest.fixture(scope="module")

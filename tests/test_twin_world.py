@@ -13,18 +13,18 @@ import pytest
 
 from firmware_py.config import RobotConfig
 from firmware_py.xl320 import protocol as p
-from firmware_py.xl320.units import (
+from hil.bus_faults import parse_fault
+from hil.twin import LATE_S, TwinBus, TwinError, TwinWorld
+from offboard.sim.trial import Walk
+from shared.legs import LEGS
+from shared.schema import nominal_design
+from shared.xl320_units import (
     RAD_PER_POSITION_UNIT,
     encode_signed_ratio,
     raw_to_servo_angle,
     servo_angle_to_raw,
     servo_to_leg_angle,
 )
-from hil.bus_faults import parse_fault
-from hil.twin import LATE_S, TwinBus, TwinError, TwinWorld
-from offboard.sim.trial import Walk
-from shared.legs import LEGS
-from shared.schema import nominal_design
 
 TORQUE_ENABLE, MOVING_SPEED, PRESENT_POSITION, CONTROL_MODE = 24, 32, 37, 11
 

@@ -25,11 +25,11 @@ from firmware_py.xl320.errors import (
     ServoTimeoutError,
 )
 from firmware_py.xl320.port import ReplyTiming
-from firmware_py.xl320.units import RAD_PER_POSITION_UNIT
 from hil.bus_faults import parse_fault
 from hil.bus_sim import SimulatedBus, default_world
 from hil.pty_server import PtyBusServer
 from hil.serial_handlers.protocol_rhexsim import register_bus, unregister_bus
+from shared.xl320_units import RAD_PER_POSITION_UNIT
 
 IDS = (1, 2, 3, 4, 5, 6)
 # The machine running the tests is shared and noisy: a generous margin keeps timeouts meaning "absent".

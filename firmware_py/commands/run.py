@@ -54,13 +54,13 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from firmware_py.config import load_config
-    from firmware_py.link.auth import RobotAuth, load_key
-    from firmware_py.link.errors import KeyFileError, TransportError
     from firmware_py.link.server import LinkServer
-    from firmware_py.link.transport import open_transport
     from firmware_py.runtime.robot import Runtime
     from firmware_py.state_store import StateStore
     from firmware_py.xl320.driver import ServoBus
+    from shared.link.auth import RobotAuth, load_key
+    from shared.link.errors import KeyFileError, TransportError
+    from shared.link.transport import open_transport
 
     def log(line: str) -> None:
         print(f"rhex-robot: {line}", file=sys.stderr, flush=True)

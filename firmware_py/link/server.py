@@ -16,12 +16,12 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Protocol
 
-from firmware_py.link import messages
-from firmware_py.link.auth import RobotAuth
-from firmware_py.link.errors import AuthError, FrameError, LinkError, MessageError
-from firmware_py.link.framing import DELIMITER, FrameDecoder, encode_frame
-from firmware_py.link.messages import Refusal, Request
-from firmware_py.link.transport import Transport
+from shared.link import messages
+from shared.link.auth import RobotAuth
+from shared.link.errors import AuthError, FrameError, LinkError, MessageError
+from shared.link.framing import DELIMITER, FrameDecoder, encode_frame
+from shared.link.messages import Refusal, Request
+from shared.link.transport import Transport
 
 BAD_FRAME_REPLY_INTERVAL_S = 0.2
 

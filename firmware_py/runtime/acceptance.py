@@ -10,8 +10,8 @@ from __future__ import annotations
 
 from typing import Any
 
-from firmware_py.link import messages
-from firmware_py.link.messages import Refusal, problems_as_dicts
+from shared.link import messages
+from shared.link.messages import Refusal, problems_as_dicts
 from shared.schema import MORPHOLOGY_PARAMETERS, Design, Morphology, check_design_dict, design_from_dict
 
 

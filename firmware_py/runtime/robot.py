@@ -36,17 +36,17 @@ from typing import Any
 
 from firmware_py.config import RobotConfig
 from firmware_py.errors import BusError, RobotError
-from firmware_py.link import messages
-from firmware_py.link.messages import Refusal, Request
 from firmware_py.runtime.acceptance import accept_design
 from firmware_py.runtime.safety import BatteryMonitor, Fault, StallWatchdog
 from firmware_py.runtime.timing import FixedRateTimer, percentile
 from firmware_py.runtime.trajectory import Trajectory
 from firmware_py.xl320.errors import ServoAlertError
-from firmware_py.xl320.units import servo_to_leg_angle
 from shared.gait_tick import default_mounts, servo_commands
 from shared.leg_control import LegState
+from shared.link import messages
+from shared.link.messages import Refusal, Request
 from shared.schema import Design
+from shared.xl320_units import servo_to_leg_angle
 
 COMMAND_TIMEOUT_S = 2.0
 #: How long start-up keeps trying to put the servos in wheel mode before latching a bus fault.

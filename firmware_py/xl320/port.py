@@ -4,8 +4,8 @@
 the SDK's stock port class in four ways:
 
 - it opens ``serial.serial_for_url(url)``: a device (``/dev/ttyUSB0``), a pty path, ``socket://``,
-  ``loop://``, or ``rhexsim://`` (the in-process simulated bus, from ``hil.serial_handlers``,
-  imported only when such a URL is opened). Devices are opened exclusively (``flock``), so a
+  ``loop://``, or any scheme an installed package declares under the ``rhex.serial_url_handlers``
+  entry point (the simulator declares ``rhexsim://``); those are looked up only when a URL is opened. Devices are opened exclusively (``flock``), so a
   second runtime on the same bus fails at open instead of corrupting the first one's traffic;
 - the reply timeout is ``wire time + replies x return delay + 2 x adapter latency + margin``
   (``ReplyTiming``), not the SDK's fixed guess of 2 x 16 ms: an FTDI adapter whose latency timer
@@ -21,10 +21,12 @@ the SDK's stock port class in four ways:
 
 from __future__ import annotations
 
+import functools
 import select
 import threading
 import time
 from dataclasses import dataclass
+from importlib.metadata import entry_points
 
 import serial
 from dynamixel_sdk import PortHandler
@@ -32,10 +34,8 @@ from dynamixel_sdk import PortHandler
 from firmware_py.xl320.errors import PortError
 from firmware_py.xl320.protocol import MIN_STATUS_PACKET
 
-#: Where pyserial finds the simulated bus's URL handler (resolved lazily by name).
-SIMULATOR_URL_HANDLERS = "hil.serial_handlers"
-if SIMULATOR_URL_HANDLERS not in serial.protocol_handler_packages:
-    serial.protocol_handler_packages.append(SIMULATOR_URL_HANDLERS)
+#: Entry-point group under which installed packages name their pyserial URL-handler packages.
+URL_HANDLER_ENTRY_POINTS = "rhex.serial_url_handlers"
 
 SUPPORTED_BAUDS = (9600, 57600, 115200, 1_000_000)
 
@@ -63,6 +63,16 @@ def _is_url(name: str) -> bool:
     return "://" in name
 
 
+@functools.cache
+def register_url_handlers() -> tuple[str, ...]:
+    """Add every declared URL-handler package to pyserial's search list (once); returns them."""
+    packages = tuple(ep.value for ep in entry_points(group=URL_HANDLER_ENTRY_POINTS))
+    for package in packages:
+        if package not in serial.protocol_handler_packages:
+            serial.protocol_handler_packages.append(package)
+    return packages
+
+
 class SerialPortHandler(PortHandler):
     """SDK port over ``serial.serial_for_url``; see the module docstring."""
 
@@ -83,7 +93,9 @@ class SerialPortHandler(PortHandler):
         if self.is_open:
             self.closePort()
         kwargs = {"baudrate": self.baudrate, "bytesize": serial.EIGHTBITS, "timeout": 0}
-        if not _is_url(self.port_name):
+        if _is_url(self.port_name):
+            register_url_handlers()
+        else:
             kwargs["exclusive"] = True
         try:
             self.ser = serial.serial_for_url(self.port_name, **kwargs)

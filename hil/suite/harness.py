@@ -174,9 +174,9 @@ class Robot:
         return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s)
 
     def client(self, key: bytes | None | bool = True):
-        from firmware_py.link.auth import load_key
-        from firmware_py.link.client import LinkClient
-        from firmware_py.link.transport import open_transport
+        from shared.link.auth import load_key
+        from shared.link.client import LinkClient
+        from shared.link.transport import open_transport
 
         if key is True:
             key = load_key(self.key) if self.key is not None else None

@@ -12,17 +12,17 @@ import time
 
 import pytest
 
-from firmware_py.link import messages
-from firmware_py.link.errors import RefusedError
-from firmware_py.link.framing import FrameDecoder, encode_frame
-from firmware_py.link.messages import decode_reply
 from hil.suite.harness import start_robot, tolerant_config
+from shared.link import messages
+from shared.link.errors import RefusedError
+from shared.link.framing import FrameDecoder, encode_frame
+from shared.link.messages import decode_reply
 from shared.schema import nominal_design
 
 
 @pytest.fixture(scope="module")
 def robot(hardware, tmp_path_factory):
-    from firmware_py.link.auth import write_new_key
+    from shared.link.auth import write_new_key
 
     keys = tmp_path_factory.mktemp("keys")
     write_new_key(keys / "link.key")
@@ -100,7 +100,7 @@ def test_design_for_other_whegs_is_refused_unless_forced(robot, tmp_path):
 
 
 def test_wrong_or_missing_key_is_refused_and_the_gait_is_unchanged(robot, tmp_path):
-    from firmware_py.link.auth import write_new_key
+    from shared.link.auth import write_new_key
 
     other = tmp_path / "other.key"
     write_new_key(other)
@@ -125,8 +125,8 @@ def test_wrong_or_missing_key_is_refused_and_the_gait_is_unchanged(robot, tmp_pa
 def test_replayed_frame_is_refused(robot):
     import serial
 
-    from firmware_py.link.auth import ClientAuth, load_key
-    from firmware_py.link.messages import Request, encode_request
+    from shared.link.auth import ClientAuth, load_key
+    from shared.link.messages import Request, encode_request
 
     auth = ClientAuth(load_key(robot.key))
     counter, payload = auth.seal_request(encode_request(Request("ping", 1, {})))

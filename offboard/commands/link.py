@@ -73,8 +73,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _client(args: argparse.Namespace) -> Any:
-    from firmware_py.link.client import LinkClient
-    from firmware_py.link.errors import KeyFileError, TransportError
+    from shared.link.client import LinkClient
+    from shared.link.errors import KeyFileError, TransportError
 
     try:
         return LinkClient.open(args.link, key_file=args.key, baud=args.baud, timeout_s=args.timeout)
@@ -84,7 +84,7 @@ def _client(args: argparse.Namespace) -> Any:
 
 def _call(args: argparse.Namespace, fn: Any) -> Any:
     """Run ``fn(client)``, turning refusals and timeouts into one line and their exit status."""
-    from firmware_py.link.errors import LinkTimeoutError, RefusedError, TransportError
+    from shared.link.errors import LinkTimeoutError, RefusedError, TransportError
 
     client = _client(args)
     try:
@@ -152,7 +152,7 @@ def run_trial(args: argparse.Namespace) -> int:
 
 
 def run_keygen(args: argparse.Namespace) -> int:
-    from firmware_py.link.auth import write_new_key
+    from shared.link.auth import write_new_key
 
     try:
         write_new_key(args.file)

@@ -28,12 +28,12 @@ from collections.abc import Mapping, Sequence
 import mujoco
 import numpy as np
 
-from firmware_py.xl320.units import DEFAULT_ZERO_OFFSET_RAD
 from offboard.sim import materials, scoring
 from offboard.sim.model import compile_scene, robot_spec
 from shared.legs import LEGS, MIRROR_SIGNS
 from shared.schema import Design
 from shared.xl320_motor import MotorSpec, drive_torque, idle_power, servo_group_powers, supply_power
+from shared.xl320_units import DEFAULT_ZERO_OFFSET_RAD
 
 TWO_PI = 2.0 * math.pi
 N_LEGS = len(LEGS)

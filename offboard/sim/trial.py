@@ -9,7 +9,7 @@ pools and on Dask workers; deterministic for the same arguments). A trial is
 
 Control is ``shared.gait_tick`` (the runtime's code) at ``Gains.control_rate_hz``, commands held
 between ticks; the measured angles pass through the XL-320's sensor model of
-``firmware_py.xl320.units`` (0.29 deg quantisation, None in the 60 deg blind arc).
+``shared.xl320_units`` (0.29 deg quantisation, None in the 60 deg blind arc).
 """
 
 from __future__ import annotations
@@ -18,12 +18,12 @@ import math
 from collections.abc import Callable, Mapping
 from typing import Any
 
-from firmware_py.xl320.units import sensed_servo_angle
 from offboard.sim import materials, names, scoring, terrains
 from offboard.sim.plant import PlantError, RobotPlant, SimulationError
 from shared.gait_tick import GaitController, default_mounts
 from shared.leg_control import DEFAULT_GAINS, Gains
 from shared.schema import Design, design_from_dict
+from shared.xl320_units import sensed_servo_angle
 
 TERRAINS = names.TERRAINS
 POWER_MODELS = names.POWER_MODELS

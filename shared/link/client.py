@@ -15,12 +15,12 @@ import time
 from pathlib import Path
 from typing import Any
 
-from firmware_py.link import messages
-from firmware_py.link.auth import ClientAuth, load_key
-from firmware_py.link.errors import AuthError, FrameError, LinkTimeoutError, MessageError, RefusedError
-from firmware_py.link.framing import DELIMITER, FrameDecoder, encode_frame
-from firmware_py.link.messages import Request
-from firmware_py.link.transport import DEFAULT_BAUD, Transport, open_transport
+from shared.link import messages
+from shared.link.auth import ClientAuth, load_key
+from shared.link.errors import AuthError, FrameError, LinkTimeoutError, MessageError, RefusedError
+from shared.link.framing import DELIMITER, FrameDecoder, encode_frame
+from shared.link.messages import Request
+from shared.link.transport import DEFAULT_BAUD, Transport, open_transport
 from shared.schema import Design
 
 DEFAULT_TIMEOUT_S = 2.0

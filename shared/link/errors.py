@@ -1,10 +1,12 @@
-"""The link's exceptions: one branch of ``firmware_py.errors.LinkError``, standard types mixed in."""
+"""The link's exceptions: one tree under ``LinkError``, standard types mixed in (both ends raise them)."""
 
 from __future__ import annotations
 
 from typing import Any
 
-from firmware_py.errors import LinkError
+
+class LinkError(Exception):
+    """Root of every error the laptop link raises on purpose: framing, authentication, refusals."""
 
 
 class FrameError(LinkError, ValueError):

@@ -21,7 +21,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-from firmware_py.link.errors import MessageError
+from shared.link.errors import MessageError
 from shared.schema import SCHEMA_ID, Problem
 
 PROTOCOL = "rhex-link/1"

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import zlib
 
-from firmware_py.link.errors import FrameError
+from shared.link.errors import FrameError
 
 DELIMITER = b"\x00"
 CRC_BYTES = 4

@@ -36,8 +36,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol
 
-from firmware_py.link import messages
-from firmware_py.link.errors import AuthError, KeyFileError, MessageError
+from shared.link import messages
+from shared.link.errors import AuthError, KeyFileError, MessageError
 
 KIND_PLAIN = 0x00
 KIND_REQUEST = 0x01

@@ -28,7 +28,7 @@ from collections.abc import Callable
 from typing import Any
 from urllib.parse import parse_qsl, urlsplit
 
-from firmware_py.link.errors import TransportError
+from shared.link.errors import TransportError
 
 DEFAULT_BAUD = 115200
 DEFAULT_CAN_ID = 0x5A0
