@@ -7,7 +7,7 @@ import os
 
 import pytest
 
-from offboard.campaign.runner import SESSIONS_FILE, _log_session, read_sessions
+from offboard.campaign.sessions import SESSIONS_FILE, log_session, read_sessions
 from shared.durable import AppendLog, atomic_write, read_lines, write_json_atomic
 
 
@@ -64,5 +64,5 @@ def test_append_log_refuses_a_line_with_a_newline_and_writes_after_close(tmp_pat
 
 def test_a_campaign_session_after_a_torn_one_is_read_back(tmp_path):
     (tmp_path / SESSIONS_FILE).write_bytes(b'{"session": 1}\n{"sess')
-    _log_session(tmp_path, {"session": 2})
+    log_session(tmp_path, {"session": 2})
     assert read_sessions(tmp_path) == [{"session": 1}, {"session": 2}]

@@ -10,6 +10,8 @@ cross-evaluation matrix and heat map, and a pushable design file and printable w
 - ``crosseval``: planning the cells, running them on an executor, the matrix;
 - ``tables``: the paper-form table (markdown and CSV), the matrix CSVs, ``summary.md``;
 - ``heatmap``: the matrix as a figure, marking each terrain's best and its own design;
+- ``result``: what a run hands back (each study's outcome, the whole result); ``sessions``: ``sessions.jsonl``;
+- ``summary``: ``summary.md``, the campaign explained to a person;
 - ``runner``: ``run_campaign``, which does all of it;
 - ``synthetic``: a terrain-dependent synthetic evaluator for dry runs and tests.
 """

@@ -3,7 +3,7 @@
 The folder::
 
     campaign.json              the settings (resume checks them)
-    sessions.jsonl             one line when a session starts and one when it ends (wall time)
+    sessions.jsonl             one line when a session starts and one when it ends (``sessions``)
     studies/OBJECTIVE-TERRAIN/ one ordinary optimisation each (``offboard.opt.study.run_study``)
     crosseval.jsonl            every finished cross-evaluation cell, appended and fsynced
     summary.md, summary.csv    the paper's table; summary.md also the matrix, designs and studies
@@ -25,23 +25,22 @@ import json
 import sys
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
 from offboard.opt.executors import open_executor
-from offboard.opt.runlog import TrialRecord, json_safe, read_log
+from offboard.opt.runlog import json_safe, read_log
+from offboard.opt.selection import best_record
 from offboard.opt.study import (
     LOG_FILE,
     RUN_FILE,
-    best_record,
     check_terrain,
     design_of,
     load_evaluator,
     nominal_settings,
     run_study,
 )
-from shared.durable import AppendLog, atomic_write, read_lines, write_json_atomic
+from shared.durable import atomic_write, write_json_atomic
 from shared.schema import Design, nominal_design
 
 from .cells import CELL_LOG, CellLog
@@ -55,40 +54,9 @@ from .config import (
     seeded_terrains,
 )
 from .crosseval import METRIC_OF_OBJECTIVE, NOMINAL, CrossMatrix, build_matrix, plan_cells, run_cells
+from .result import STATE_FINISHED, STATE_NEW, STATE_PARTIAL, CampaignResult, StudyOutcome, command_line
+from .sessions import log_session, session_totals
 from .tables import PaperRow, write_matrix_csvs, write_paper_csv
-
-SESSIONS_FILE = "sessions.jsonl"
-STATE_NEW, STATE_PARTIAL, STATE_FINISHED = "new", "partial", "finished"
-
-
-@dataclass(frozen=True)
-class StudyOutcome:
-    spec: StudySpec
-    folder: Path
-    records: tuple[TrialRecord, ...]
-    best: TrialRecord | None
-    nominal: Mapping[str, Any] | None
-    state: str              # what the study was when this session found it: new, partial or finished
-    new_trials: int
-    wall_s: float | None    # wall time of the session that last ran trials of it
-
-
-@dataclass(frozen=True)
-class CampaignResult:
-    out_dir: Path
-    config: CampaignConfig
-    studies: tuple[StudyOutcome, ...]
-    rows: tuple[PaperRow, ...]
-    matrix: CrossMatrix
-    designs: dict[str, Path]
-    outputs: dict[str, Path] = field(default_factory=dict)
-    new_cells: int = 0
-    wall_s: float = 0.0
-
-    @property
-    def missing(self) -> list[str]:
-        """Studies that produced no design (every trial failed)."""
-        return [s.spec.name for s in self.studies if s.best is None]
 
 
 def study_state(spec: StudySpec, folder: Path) -> tuple[str, StudyOutcome | None]:
@@ -114,45 +82,6 @@ def study_state(spec: StudySpec, folder: Path) -> tuple[str, StudyOutcome | None
                                         nominal.get("metrics"), STATE_FINISHED, 0, summary.get("wall_s_this_session"))
 
 
-def _log_session(out: Path, entry: Mapping[str, Any]) -> None:
-    with AppendLog(out / SESSIONS_FILE) as log:
-        log.append(json.dumps(json_safe(entry), separators=(",", ":")))
-
-
-def read_sessions(out: Path) -> list[dict[str, Any]]:
-    """The session lines (a torn last one ignored)."""
-    lines = []
-    for _, raw in read_lines(out / SESSIONS_FILE).numbered:
-        try:
-            obj = json.loads(raw)
-        except ValueError:
-            continue
-        if isinstance(obj, dict):
-            lines.append(obj)
-    return lines
-
-
-@dataclass(frozen=True)
-class SessionTotals:
-    """What ``sessions.jsonl`` says of the campaign's sessions: how many started and ended, and
-    the wall time of those that ended (a killed session writes no end line)."""
-
-    started: int
-    ended: int
-    wall_s: float
-
-    @property
-    def interrupted(self) -> int:
-        return self.started - self.ended
-
-
-def session_totals(out: Path) -> SessionTotals:
-    sessions = read_sessions(out)
-    ended = [s for s in sessions if s.get("event") == "end"]
-    return SessionTotals(sum(1 for s in sessions if s.get("event") == "start"), len(ended),
-                         sum(float(s.get("wall_s", 0.0)) for s in ended))
-
-
 def run_campaign(config: CampaignConfig, out_dir: str | Path, *, resume: bool = False, workers: int | None = None,
                  scheduler: str | None = None, executor_kind: str | None = None, show_progress: bool = True,
                  stream: IO[str] | None = None, export: bool = True,
@@ -170,7 +99,7 @@ def run_campaign(config: CampaignConfig, out_dir: str | Path, *, resume: bool = 
             pass  # an unreachable scheduler is said before any folder is made
     prepare(out, config, resume)
     start_unix, start = time.time(), time.perf_counter()
-    _log_session(out, {"event": "start", "unix": start_unix, "resume": bool(resume), "trials": config.trials})
+    log_session(out, {"event": "start", "unix": start_unix, "resume": bool(resume), "trials": config.trials})
 
     outcomes: list[StudyOutcome] = []
     for number, spec in enumerate(specs, start=1):
@@ -216,8 +145,8 @@ def run_campaign(config: CampaignConfig, out_dir: str | Path, *, resume: bool = 
     rows = tuple(paper_rows(config, outcomes))
     design_paths = write_designs(out, designs, matrix, by_name, export)
     wall_s = time.perf_counter() - start
-    _log_session(out, {"event": "end", "unix": time.time(), "start_unix": start_unix, "wall_s": wall_s,
-                       "new_trials": sum(o.new_trials for o in outcomes), "new_cells": new_cells})
+    log_session(out, {"event": "end", "unix": time.time(), "start_unix": start_unix, "wall_s": wall_s,
+                      "new_trials": sum(o.new_trials for o in outcomes), "new_cells": new_cells})
     result = CampaignResult(out, config, tuple(outcomes), rows, matrix, design_paths, {}, new_cells, wall_s)
     result.outputs.update(write_outputs(result, seeds))
     return result
@@ -267,26 +196,6 @@ def write_designs(out: Path, designs: Mapping[str, Design], matrix: CrossMatrix,
 
             export_whegs(design, out / "whegs" / name)
     return paths
-
-
-def command_line(config: CampaignConfig) -> str:
-    """The command that runs this campaign (defaults left out)."""
-    defaults = CampaignConfig()
-    parts = ["rhex-codesign campaign", "--terrains", *config.terrains, "--objectives", *config.objectives,
-             "--trials", str(config.trials)]
-    if config.seed != defaults.seed:
-        parts += ["--seed", str(config.seed)]
-    if config.method != defaults.method:
-        parts += ["--method", config.method]
-    if config.duration_s != defaults.duration_s:
-        parts += ["--duration", f"{config.duration_s:g}"]
-    if config.power_model != defaults.power_model:
-        parts += ["--power-model", config.power_model]
-    if config.evaluator != defaults.evaluator:
-        parts += ["--evaluator", config.evaluator]
-    if config.cross_seeds != defaults.cross_seeds:
-        parts += ["--cross-seeds", str(config.cross_seeds)]
-    return " ".join(parts)
 
 
 def write_outputs(result: CampaignResult, seeds: Mapping[str, Sequence[int]]) -> dict[str, Path]:

@@ -9,25 +9,19 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 from offboard.opt.progress import format_duration
-from shared.schema import nominal_design
+from shared.schema import load_design, nominal_design
 
 from .config import STUDIES_DIR
 from .heatmap import METRIC_LABELS
+from .result import CampaignResult, command_line
+from .sessions import SessionTotals
 from .tables import matrix_markdown, paper_table_markdown, parameters_markdown, specialisation_lines
-
-if TYPE_CHECKING:
-    from .runner import CampaignResult, SessionTotals
 
 
 def write_summary_md(path: Path, result: CampaignResult, seeds: Mapping[str, Sequence[int]],
                      totals: SessionTotals) -> Path:
-    from shared.schema import load_design
-
-    from .runner import command_line
-
     config, matrix = result.config, result.matrix
     lines = ["# Campaign: EOP and SOP on each terrain, and the cross-evaluation", ""]
     lines += ["| setting | value |", "|---|---|",

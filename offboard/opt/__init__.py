@@ -10,6 +10,8 @@ Layers, each injected into the next:
   or a Dask cluster behind one ``concurrent.futures`` interface;
 - ``engine.run_trials``: the asynchronous loop (pending points, failures, the log);
 - ``runlog``: ``trials.jsonl``, appended and fsynced per trial, resumable;
+- ``selection``: the best trial (or the knee) and the Pareto front of a log;
+- ``report``: ``report.md`` and the figures of a finished study;
 - ``study``: a whole run in an output folder (config, resume, best design, report, exports).
 
 Nothing here imports torch, numpy or the simulator at package import time.

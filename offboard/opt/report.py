@@ -17,6 +17,7 @@ from shared.schema import PARAMETERS, nominal_design
 from .objectives import hypervolume_2d
 from .progress import format_duration
 from .runlog import TrialRecord, finite_number
+from .selection import front_records
 
 PREFERRED_METRICS = ("distance_m", "speed_mps", "mean_power_w", "energy_j", "efficiency_m_per_j",
                      "cost_of_transport", "fell", "flipped")
@@ -138,8 +139,6 @@ def plot_pareto(path: Path, records: Sequence[TrialRecord], front: Sequence[Tria
 def write_report(out: Path, config: Any, records: Sequence[TrialRecord], best: TrialRecord | None,
                  nominal: Mapping[str, Any] | None, engine: Any, executor: str,
                  notes: Sequence[str] = ()) -> dict[str, Path]:
-    from .study import front_records
-
     objective = config.objective_spec
     outputs = {"convergence": plot_convergence(out / "convergence.png", records, config, nominal)}
     front = front_records(records) if objective.is_multi else []

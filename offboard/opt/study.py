@@ -29,9 +29,10 @@ from .engine import EngineResult, run_trials
 from .errors import EvaluatorError, OptimiseError, ResumeError, StudyError
 from .executors import ExecutorHandle, open_executor
 from .methods import check_method, make_proposer
-from .objectives import Objective, get_objective, knee_index, pareto_indices
+from .objectives import Objective, get_objective
 from .progress import Progress
 from .runlog import RunLog, TrialRecord, json_safe
+from .selection import best_record, front_records
 from .worker import run_trial
 
 RUN_SCHEMA = "rhex-optimize-run/1"
@@ -161,21 +162,6 @@ def resume_config(out_dir: str | Path, **overrides: Any) -> StudyConfig:
         return replace(saved, **given)
     except (TypeError, ValueError) as exc:
         raise ResumeError(str(exc)) from exc
-
-
-def best_record(records: Sequence[TrialRecord], objective: Objective) -> TrialRecord | None:
-    """Highest objective (lowest index on ties); for ``pareto`` the knee of the front."""
-    ok = sorted((r for r in records if r.ok and r.objective is not None), key=lambda r: r.index)
-    if not ok:
-        return None
-    if objective.is_multi:
-        return ok[knee_index([r.objective for r in ok])]
-    return max(ok, key=lambda r: (r.objective[0], -r.index))
-
-
-def front_records(records: Sequence[TrialRecord]) -> list[TrialRecord]:
-    ok = sorted((r for r in records if r.ok and r.objective is not None), key=lambda r: r.index)
-    return [ok[i] for i in pareto_indices([r.objective for r in ok])]
 
 
 def design_of(record: TrialRecord, config: StudyConfig, role: str) -> Design:
