@@ -1,6 +1,6 @@
 """The twin agreement check: the real runtime walks the twin; its efficiency against ``evaluate``'s.
 
-``run_check`` starts, as real processes over ptys (``hil.suite.harness``), the twin bus with its
+``run_check`` starts, as real processes over ptys (``hil.rig``), the twin bus with its
 power sensor (``rhex-hil bus --pty --realtime --twin --power-socket``) and ``rhex-robot run``
 (a robot config whose ``[whegs]`` are the design's, as on a robot with those whegs printed and
 fitted), pushes the design with ``rhex-codesign push``, runs ``rhex-codesign trial --json`` and
@@ -37,7 +37,7 @@ from pathlib import Path
 from typing import Any
 
 from firmware_py.errors import RobotError
-from hil.suite.harness import TOLERANT_MAX_BUS_FAILURES, SimulatedHardware, module_cmd, start_robot, start_service
+from hil.rig import TOLERANT_MAX_BUS_FAILURES, SimulatedHardware, module_cmd, start_robot, start_service
 from offboard.sim import scoring
 from shared.schema import Design
 
@@ -46,7 +46,7 @@ START_PROTOCOLS = ("rest", "walking")
 DEFAULT_SETTLE_S = 2.0
 #: What a check may cost in bus faults: the runtime retries a read in the tick and tolerates
 #: this many failed exchanges in a row (on a busy shared computer the bus process can be
-#: descheduled for a tenth of a second, which real servos never are; see hil/suite/harness.py).
+#: descheduled for a tenth of a second, which real servos never are; see hil/rig.py).
 MAX_BUS_FAILURES = TOLERANT_MAX_BUS_FAILURES
 
 
