@@ -8,7 +8,10 @@ is JSON::
      "morphology": {"front_wheg_length_mm": ..., "back_wheg_length_mm": ..., "wheg_thickness_mm": ...},
      "meta": {...}}
 
-``morphology`` may be left out (a gait-only file, enough to push a gait); ``meta`` is free-form.
+``morphology`` may be left out (a gait-only file, enough to push a gait); ``meta`` is free-form
+but bounded (``MAX_META_BYTES`` once JSON-encoded as the link sends it, ``MAX_META_DEPTH`` levels),
+so that every valid design fits one link frame. A file is decoded with ``shared.json_limits``:
+NaN, infinities, overlong integers and deep nesting are problems named by field like any other.
 Field names carry their units; SI views (``period_s``, ``slow_start_rad``, ``front_wheg_length_m``)
 are properties. Validation reports every problem at once, each naming the field, the value and the
 allowed range.
@@ -23,6 +26,8 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
+from shared import json_limits
+
 SCHEMA_ID = "rhex-design/1"
 #: The JSON Schema of the design file, kept beside this module (a test checks the two agree).
 SCHEMA_PATH = Path(__file__).with_name("design.schema.json")
@@ -30,6 +35,17 @@ SCHEMA_PATH = Path(__file__).with_name("design.schema.json")
 #: The angle constraint of the slow arc: 5 <= slow_end_deg - slow_start_deg <= 100.
 MIN_SWEEP_DEG = 5.0
 MAX_SWEEP_DEG = 100.0
+
+#: ``meta`` once JSON-encoded (compact, ASCII-escaped: as the link sends it). The campaign's
+#: designs carry about 2.8 KB (metrics and their cross-evaluation); a push request is then at most
+#: about 4.7 KB, inside the link's 8 KB frame.
+MAX_META_BYTES = 4096
+#: Containers inside ``meta`` (the campaign's go 4 deep: crosseval.TERRAIN.seeds).
+MAX_META_DEPTH = 8
+#: A design file is a few hundred bytes; anything past this is not one.
+MAX_DESIGN_FILE_BYTES = 1 << 20
+#: Longest repr of a bad value quoted in a problem.
+MAX_VALUE_CHARS = 80
 
 
 @dataclass(frozen=True)
@@ -85,7 +101,10 @@ class Problem:
     def __str__(self) -> str:
         if self.value is None:
             return f"{self.field}: {self.message}"
-        return f"{self.field}: {self.message} (got {self.value!r})"
+        shown = str(self.value) if isinstance(self.value, json_limits.BadNumber) else repr(self.value)
+        if len(shown) > MAX_VALUE_CHARS:
+            shown = f"{shown[:MAX_VALUE_CHARS - 20]}...({len(shown)} characters)"
+        return f"{self.field}: {self.message} (got {shown})"
 
 
 class DesignError(ValueError):
@@ -217,6 +236,15 @@ def _is_number(value: Any) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
+def _short(value: Any) -> Any:
+    """``value`` itself, or for a long string or a container, a short description (problems echo values)."""
+    if isinstance(value, str) and not isinstance(value, json_limits.BadNumber) and len(value) > MAX_VALUE_CHARS:
+        return f"{value[:MAX_VALUE_CHARS - 20]}...({len(value)} characters)"
+    if isinstance(value, (dict, list, tuple)):
+        return f"<{type(value).__name__} of {len(value)}>"
+    return value
+
+
 def _check_section(section: str, raw: Any, params: tuple[Parameter, ...],
                    bounds: Mapping[str, tuple[float, float]]) -> list[Problem]:
     problems: list[Problem] = []
@@ -225,7 +253,7 @@ def _check_section(section: str, raw: Any, params: tuple[Parameter, ...],
     expected = {p.name for p in params}
     for key in raw:
         if key not in expected:
-            problems.append(Problem(f"{section}.{key}", raw[key],
+            problems.append(Problem(f"{section}.{_short(key)}", _short(raw[key]),
                                     f"unknown field; {section} has {', '.join(sorted(expected))}"))
     for p in params:
         if p.name not in raw:
@@ -233,9 +261,11 @@ def _check_section(section: str, raw: Any, params: tuple[Parameter, ...],
             continue
         value = raw[p.name]
         lower, upper = bounds.get(p.key, (p.lower, p.upper))
-        if not _is_number(value):
-            problems.append(Problem(p.key, value, f"must be a number{' in ' + p.unit if p.unit else ''}"))
-        elif not math.isfinite(value):
+        if isinstance(value, json_limits.BadNumber):
+            problems.append(Problem(p.key, value, f"must be a finite number ({value.why})"))
+        elif not _is_number(value):
+            problems.append(Problem(p.key, _short(value), f"must be a number{' in ' + p.unit if p.unit else ''}"))
+        elif not json_limits.is_finite_number(value):
             problems.append(Problem(p.key, value, "must be a finite number"))
         elif not lower <= value <= upper:
             problems.append(Problem(p.key, value, f"out of range: allowed {lower:g} .. {upper:g}{p.unit_suffix}"))
@@ -260,14 +290,15 @@ def check_design_dict(obj: Any, bounds: Mapping[str, tuple[float, float]] | None
         problems.append(Problem("schema", schema, f"unknown schema version; this software reads {SCHEMA_ID!r}"))
     for key in obj:
         if key not in TOP_LEVEL_KEYS:
-            problems.append(Problem(str(key), obj[key], f"unknown field; a design has {', '.join(TOP_LEVEL_KEYS)}"))
+            problems.append(Problem(str(_short(key)), _short(obj[key]),
+                                    f"unknown field; a design has {', '.join(TOP_LEVEL_KEYS)}"))
     if "gait" not in obj:
         problems.append(Problem("gait", None, "missing section"))
     else:
         gait = obj["gait"]
         problems += _check_section("gait", gait, GAIT_PARAMETERS, bounds)
         ends = (gait.get("slow_start_deg"), gait.get("slow_end_deg")) if isinstance(gait, Mapping) else (None, None)
-        if all(_is_number(v) and math.isfinite(v) for v in ends):
+        if all(_is_number(v) and json_limits.is_finite_number(v) for v in ends):
             sweep = ends[1] - ends[0]
             if not MIN_SWEEP_DEG <= sweep <= MAX_SWEEP_DEG:
                 problems.append(Problem(
@@ -277,9 +308,29 @@ def check_design_dict(obj: Any, bounds: Mapping[str, tuple[float, float]] | None
         problems += _check_section("morphology", obj["morphology"], MORPHOLOGY_PARAMETERS, bounds)
     elif require_morphology:
         problems.append(Problem("morphology", None, "missing section (a full design is needed here)"))
-    if "meta" in obj and not isinstance(obj["meta"], Mapping):
-        problems.append(Problem("meta", obj["meta"], "must be an object"))
+    if "meta" in obj:
+        problems += check_meta(obj["meta"])
     return problems
+
+
+def check_meta(meta: Any) -> list[Problem]:
+    """Problems with a design's ``meta``: an object of JSON values, at most ``MAX_META_BYTES`` encoded
+    and ``MAX_META_DEPTH`` levels deep."""
+    if not isinstance(meta, Mapping):
+        return [Problem("meta", _short(meta), "must be an object")]
+    depth = json_limits.depth_of(meta, MAX_META_DEPTH)
+    if depth > MAX_META_DEPTH:
+        return [Problem("meta", None, f"nested deeper than {MAX_META_DEPTH} levels")]
+    bad = json_limits.bad_numbers(dict(meta), "meta")
+    if bad:
+        return [Problem(where, number, f"must be a finite number ({number.why})") for where, number in bad]
+    try:
+        size = json_limits.encoded_size(dict(meta))
+    except (TypeError, ValueError) as exc:
+        return [Problem("meta", None, f"must hold only JSON values (finite numbers, strings, lists, objects): {exc}")]
+    if size > MAX_META_BYTES:
+        return [Problem("meta", None, f"{size} bytes once JSON-encoded; at most {MAX_META_BYTES}")]
+    return []
 
 
 def design_from_dict(obj: Any, bounds: Mapping[str, tuple[float, float]] | None = None,
@@ -295,16 +346,16 @@ def design_from_dict(obj: Any, bounds: Mapping[str, tuple[float, float]] | None 
     return Design(gait, morphology, dict(obj.get("meta", {})))
 
 
-def _reject_constant(token: str) -> float:
-    raise ValueError(f"{token} is not a number a design may hold")
-
-
 def parse_design_json(text: str | bytes, require_morphology: bool = False, source: str | None = None) -> Design:
-    """Decode JSON text (NaN and Infinity refused) and validate it."""
+    """Decode JSON text within ``shared.json_limits`` and validate it: a NaN, an infinity or an
+    overlong integer is a problem of its field, listed with every other problem."""
+    if len(text) > MAX_DESIGN_FILE_BYTES:
+        raise DesignError([Problem("(file)", None, f"{len(text)} bytes; a design file is at most "
+                                                   f"{MAX_DESIGN_FILE_BYTES} bytes")], source)
     try:
-        obj = json.loads(text, parse_constant=_reject_constant)
-    except (ValueError, UnicodeDecodeError) as exc:
-        raise DesignError([Problem("(file)", None, f"not valid JSON: {exc}")], source) from exc
+        obj = json_limits.parse(text)
+    except json_limits.JsonLimitError as exc:
+        raise DesignError([Problem(exc.path or "(file)", None, exc.message)], source) from exc
     return design_from_dict(obj, require_morphology=require_morphology, source=source)
 
 
@@ -312,7 +363,8 @@ def load_design(path: str | Path, require_morphology: bool = False) -> Design:
     """Read and validate a design file."""
     path = Path(path)
     try:
-        text = path.read_bytes()
+        with open(path, "rb") as f:
+            text = f.read(MAX_DESIGN_FILE_BYTES + 1)
     except OSError as exc:
         raise DesignError([Problem("(file)", str(path), f"cannot read: {exc.strerror or exc}")], str(path)) from exc
     return parse_design_json(text, require_morphology=require_morphology, source=str(path))

@@ -120,7 +120,7 @@ def test_wrong_types_are_refused(bad):
 @pytest.mark.parametrize("text", ["NaN", "Infinity", "-Infinity"])
 def test_nan_and_infinity_in_json_are_refused(text):
     raw = nominal_design().to_json().replace('"period_s": 2.0', f'"period_s": {text}')
-    with pytest.raises(DesignError, match="not a number"):
+    with pytest.raises(DesignError, match="gait.period_s: must be a finite number"):
         parse_design_json(raw)
 
 
@@ -189,3 +189,67 @@ def test_json_schema_and_python_agree_on_out_of_range_values():
     with pytest.raises(jsonschema.ValidationError):
         jsonschema.validate(obj, load_json_schema())
     assert "morphology.front_wheg_length_mm" in problems_of(obj)
+
+
+# Red-team findings (issue 16): hostile numbers, nesting and sizes are problems named by field.
+
+@pytest.mark.parametrize("text", ["NaN", "Infinity", "-Infinity", "1e999"])
+def test_non_finite_literal_is_named_by_field_with_the_files_other_problems(text):
+    raw = nominal_design().to_json().replace('"period_s": 2.0', f'"period_s": {text}')
+    raw = raw.replace('"duty_factor": 0.42', '"duty_factor": 5')
+    with pytest.raises(DesignError) as info:
+        parse_design_json(raw)
+    found = {p.field: p for p in info.value.problems}
+    assert "finite" in found["gait.period_s"].message
+    assert "out of range" in found["gait.duty_factor"].message
+
+
+@pytest.mark.parametrize("huge", [10**400, -(10**400)], ids=["positive", "negative"])
+def test_huge_integer_in_a_dict_is_out_of_range_not_an_overflow(huge):
+    obj = nominal_dict()
+    obj["gait"]["period_s"] = huge
+    obj["morphology"]["wheg_thickness_mm"] = huge
+    found = problems_of(obj)
+    assert "out of range" in found["gait.period_s"].message
+    assert "out of range" in found["morphology.wheg_thickness_mm"].message
+    assert len(str(found["gait.period_s"])) < 300
+
+
+def test_huge_integer_literal_in_a_file_is_named_by_field():
+    raw = nominal_design().to_json().replace('"period_s": 2.0', '"period_s": ' + "9" * 400)
+    with pytest.raises(DesignError) as info:
+        parse_design_json(raw)
+    [problem] = [p for p in info.value.problems if p.field == "gait.period_s"]
+    assert "digits" in problem.message and len(str(info.value)) < 400
+
+
+def test_deeply_nested_file_is_refused_naming_where_not_a_recursion_error():
+    raw = '{"schema": "rhex-design/1", "meta": {"x": ' + "[" * 100_000 + "]" * 100_000 + "}}"
+    with pytest.raises(DesignError) as info:
+        parse_design_json(raw)
+    assert "meta.x" in str(info.value) and "nested deeper" in str(info.value)
+
+
+def test_meta_is_bounded_in_encoded_size_and_nesting():
+    obj = nominal_dict()
+    obj["meta"] = {"note": "\u00e9" * (schema.MAX_META_BYTES // 6 + 1)}  # each escapes to 6 bytes
+    assert "bytes" in problems_of(obj)["meta"].message
+    obj["meta"] = {"a": [[[[[[[[[1]]]]]]]]]}
+    assert "nested" in problems_of(obj)["meta"].message
+    obj["meta"] = {"v": math.inf}
+    assert "meta.v" in problems_of(obj) or "meta" in problems_of(obj)
+    obj["meta"] = {"note": "x" * (schema.MAX_META_BYTES - 20)}
+    design_from_dict(obj)
+
+
+def test_design_file_too_large_is_refused_before_decoding(tmp_path):
+    path = tmp_path / "big.json"
+    path.write_bytes(b" " * (schema.MAX_DESIGN_FILE_BYTES + 1))
+    with pytest.raises(DesignError, match="at most"):
+        schema.load_design(path)
+
+
+def test_long_bad_values_are_shortened_in_problems():
+    obj = nominal_dict()
+    obj["gait"]["period_s"] = "x" * 10_000
+    assert len(str(problems_of(obj)["gait.period_s"])) < 300
