@@ -13,11 +13,11 @@ optimiser's ``offboard.opt.trial_pool.TrialPool``).
 
 from __future__ import annotations
 
-import sys
+import logging
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import IO, Any
+from typing import Any
 
 from offboard.opt.executors import ExecutorHandle
 from offboard.opt.trial_pool import TrialPool
@@ -30,6 +30,8 @@ NOMINAL = "nominal"
 #: The metrics averaged over a cell's seeds.
 METRICS = ("efficiency_m_per_j", "speed_mps", "mean_power_w", "distance_m")
 METRIC_OF_OBJECTIVE = {"efficiency": "efficiency_m_per_j", "speed": "speed_mps"}
+
+logger = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -65,7 +67,7 @@ def _record(plan: CellPlan, outcome: Mapping[str, Any]) -> CellRecord:
 
 
 def run_cells(plans: Sequence[CellPlan], evaluator: Callable[..., Mapping[str, Any]], config: CampaignConfig,
-              handle: ExecutorHandle, log: CellLog, stream: IO[str] | None = None, quiet: bool = False,
+              handle: ExecutorHandle, log: CellLog, quiet: bool = False,
               poll_s: float = 0.5) -> int:
     """Run the cells of ``plans`` that ``log`` lacks; returns how many were run."""
     todo: list[CellPlan] = []
@@ -77,7 +79,6 @@ def run_cells(plans: Sequence[CellPlan], evaluator: Callable[..., Mapping[str, A
     total = len(todo)
     if not total:
         return 0
-    out = stream if stream is not None else sys.stderr
     done = 0
     start = time.perf_counter()
     next_report = max(1, total // 10)
@@ -87,7 +88,7 @@ def run_cells(plans: Sequence[CellPlan], evaluator: Callable[..., Mapping[str, A
         log.append(_record(plan, outcome))
         done += 1
         if not quiet and (done >= next_report or done == total):
-            print(f"cross-evaluation: {done}/{total} cells, {time.perf_counter() - start:.0f} s", file=out, flush=True)
+            logger.info("cross-evaluation: %d/%d cells, %.0f s", done, total, time.perf_counter() - start)
             next_report = done + max(1, total // 10)
 
     pool: TrialPool[CellPlan] = TrialPool(handle, evaluator,

@@ -22,7 +22,7 @@ campaign killed with SIGKILL loses only what was running.
 from __future__ import annotations
 
 import json
-import sys
+import logging
 import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -58,6 +58,8 @@ from .result import STATE_FINISHED, STATE_NEW, STATE_PARTIAL, CampaignResult, St
 from .sessions import log_session, session_totals
 from .tables import PaperRow, write_matrix_csvs, write_paper_csv
 
+logger = logging.getLogger(__name__)
+
 
 def study_state(spec: StudySpec, folder: Path) -> tuple[str, StudyOutcome | None]:
     """``new`` (nothing there), ``finished`` (every slot logged and the outputs written for exactly
@@ -86,9 +88,9 @@ def run_campaign(config: CampaignConfig, out_dir: str | Path, *, resume: bool = 
                  scheduler: str | None = None, executor_kind: str | None = None, show_progress: bool = True,
                  stream: IO[str] | None = None, export: bool = True,
                  proposer_options: Mapping[str, Any] | None = None) -> CampaignResult:
-    """Run (or resume) the campaign in ``out_dir`` and write its outputs."""
+    """Run (or resume) the campaign in ``out_dir`` and write its outputs; progress is logged (INFO),
+    and ``stream``, if given, takes the studies' progress lines or bars instead of the log."""
     out = Path(out_dir)
-    say = stream if stream is not None else sys.stderr
     evaluator = load_evaluator(config.evaluator)
     specs = config.studies()
     for spec in specs[:len(config.terrains)]:
@@ -107,7 +109,7 @@ def run_campaign(config: CampaignConfig, out_dir: str | Path, *, resume: bool = 
         state, finished = study_state(spec, folder)
         if show_progress:
             what = {STATE_NEW: "starting", STATE_PARTIAL: "resuming", STATE_FINISHED: "finished earlier, kept"}[state]
-            print(f"[{number}/{len(specs)}] {spec.objective} on {spec.terrain}: {what} ({folder})", file=say, flush=True)
+            logger.info("[%d/%d] %s on %s: %s (%s)", number, len(specs), spec.objective, spec.terrain, what, folder)
         if finished is not None:
             outcomes.append(finished)
             continue
@@ -134,12 +136,12 @@ def run_campaign(config: CampaignConfig, out_dir: str | Path, *, resume: bool = 
     with CellLog(out / CELL_LOG) as log:
         if show_progress:
             reused = sum(1 for p in plans if p.key in log.cells)
-            print(f"cross-evaluation: {len(cross)} designs x {len(config.terrains)} terrains, "
-                  f"{len(plans)} cells ({reused} finished earlier)", file=say, flush=True)
+            logger.info("cross-evaluation: %d designs x %d terrains, %d cells (%d finished earlier)",
+                        len(cross), len(config.terrains), len(plans), reused)
         new_cells = 0
         if any(p.key not in log.cells for p in plans):
             with open_executor(workers, scheduler, kind=executor_kind) as handle:
-                new_cells = run_cells(plans, evaluator, config, handle, log, stream=stream, quiet=not show_progress)
+                new_cells = run_cells(plans, evaluator, config, handle, log, quiet=not show_progress)
         matrix = build_matrix(list(cross), own, config, seeds, plans, log, METRIC_OF_OBJECTIVE[compared])
 
     rows = tuple(paper_rows(config, outcomes))

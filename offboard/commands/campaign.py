@@ -9,7 +9,7 @@ running trials are logged; ``--resume`` continues.
 from __future__ import annotations
 
 import argparse
-import sys
+import logging
 from pathlib import Path
 
 from shared.cli import CliError, non_negative_int, positive_float, positive_int
@@ -18,6 +18,8 @@ from .optimize import METHOD_NAMES, POWER_MODEL_NAMES
 
 CAMPAIGN_OBJECTIVES = ("efficiency", "speed")
 DEFAULT_OUT = "runs/campaign"
+
+log = logging.getLogger(__name__)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -85,15 +87,15 @@ def run_campaign_command(args: argparse.Namespace) -> int:
     except CampaignError as exc:
         raise CliError(str(exc)) from exc
     if not args.quiet:
-        print(f"rhex-codesign campaign: {len(config.studies())} studies ({' '.join(config.objectives)} x "
-              f"{' '.join(config.terrains)}), {config.trials} trials each, {config.method}, seed {config.seed} "
-              f"-> {out}", file=sys.stderr)
+        log.info("campaign: %d studies (%s x %s), %d trials each, %s, seed %d -> %s", len(config.studies()),
+                 " ".join(config.objectives), " ".join(config.terrains), config.trials, config.method, config.seed,
+                 out)
     try:
         result = run_campaign(config, out, resume=bool(args.resume), workers=args.workers, scheduler=args.scheduler,
                               show_progress=not args.quiet, export=not args.no_export)
     except KeyboardInterrupt:
-        print(f"\ninterrupted: finished trials and cells are logged; continue with "
-              f"rhex-codesign campaign --resume {out}", file=sys.stderr)
+        log.warning("interrupted: finished trials and cells are logged; continue with "
+                    "rhex-codesign campaign --resume %s", out)
         raise
     except (CampaignError, OptimiseError) as exc:
         raise CliError(str(exc)) from exc

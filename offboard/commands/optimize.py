@@ -9,7 +9,7 @@ results are logged; ``--resume`` continues.
 from __future__ import annotations
 
 import argparse
-import sys
+import logging
 from pathlib import Path
 
 from shared.cli import CliError, non_negative_int, positive_float, positive_int
@@ -17,6 +17,8 @@ from shared.cli import CliError, non_negative_int, positive_float, positive_int
 OBJECTIVE_NAMES = ("efficiency", "speed", "pareto")
 METHOD_NAMES = ("bo", "random", "cmaes")
 POWER_MODEL_NAMES = ("electrical", "mechanical")
+
+log = logging.getLogger(__name__)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -83,14 +85,14 @@ def run_optimize(args: argparse.Namespace) -> int:
     except OptimiseError as exc:
         raise CliError(str(exc)) from exc
     if not args.quiet:
-        print(f"rhex-codesign optimize: {config.method} for {config.objective} on {config.terrain}, "
-              f"{config.trials} trials, seed {config.seed} -> {out}", file=sys.stderr)
+        log.info("optimize: %s for %s on %s, %d trials, seed %d -> %s", config.method, config.objective,
+                 config.terrain, config.trials, config.seed, out)
     try:
         result = run_study(config, out, resume=bool(args.resume), workers=args.workers, scheduler=args.scheduler,
                            show_progress=not args.quiet, export=not args.no_export)
     except KeyboardInterrupt:
-        print(f"\ninterrupted: finished trials are in {out / 'trials.jsonl'}; continue with "
-              f"rhex-codesign optimize --resume {out}", file=sys.stderr)
+        log.warning("interrupted: finished trials are in %s; continue with rhex-codesign optimize --resume %s",
+                    out / "trials.jsonl", out)
         raise
     except OptimiseError as exc:
         raise CliError(str(exc)) from exc

@@ -9,6 +9,7 @@ display.
 from __future__ import annotations
 
 import argparse
+import logging
 import os
 import sys
 import time
@@ -20,6 +21,8 @@ from shared.design_io import read_design_arg
 
 VIDEO_SUFFIXES = (".gif", ".mp4")
 GL_HINT = "install EGL (libegl1) or OSMesa (libosmesa6) and set MUJOCO_GL=egl or MUJOCO_GL=osmesa"
+
+log = logging.getLogger(__name__)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -153,8 +156,8 @@ def run_render(args: argparse.Namespace) -> int:
     renderer.close()
     _write_video(out, frames, 1.0 / (frame_every * walk.tick_s))
     metrics = walk.plant.metrics()
-    print(f"{out}: {len(frames)} frames of {args.width}x{args.height} at {1.0 / (frame_every * walk.tick_s):g} fps; "
-          f"walked {metrics['distance_m']:.3f} m in {walk.t_s:g} s on {args.terrain}", file=sys.stderr)
+    log.info("%s: %d frames of %dx%d at %g fps; walked %.3f m in %g s on %s", out, len(frames), args.width,
+             args.height, 1.0 / (frame_every * walk.tick_s), metrics["distance_m"], walk.t_s, args.terrain)
     return 0
 
 

@@ -1,11 +1,13 @@
-"""Progress of a run on stderr: trials done, failures, best so far and time left.
+"""Progress of a run: trials done, failures, best so far and time left.
 
-On a terminal it is a ``tqdm`` bar; otherwise (a log file, CI) it prints a plain line every tenth
-of the budget or every ``every_s`` seconds, whichever comes first, and one at the end.
+On a terminal it is a ``tqdm`` bar on stderr; otherwise (a log file, CI) an INFO line of this
+module's logger every tenth of the budget or every ``every_s`` seconds, whichever comes first, and
+one at the end. Below INFO (``-q``) neither is shown. A ``stream`` given explicitly takes both.
 """
 
 from __future__ import annotations
 
+import logging
 import sys
 import time
 from collections.abc import Iterable
@@ -13,6 +15,8 @@ from typing import IO
 
 from .objectives import Objective, hypervolume_2d, pareto_indices
 from .runlog import TrialRecord
+
+log = logging.getLogger(__name__)
 
 
 def format_duration(seconds: float) -> str:
@@ -61,8 +65,9 @@ class Progress:
     def __init__(self, objective: Objective, total: int, done: Iterable[TrialRecord] = (),
                  stream: IO[str] | None = None, tty: bool | None = None, every_s: float = 30.0,
                  label: str = "optimize") -> None:
-        self.stream = stream if stream is not None else sys.stderr
-        self.tty = self.stream.isatty() if tty is None else tty
+        self.stream = stream
+        out = stream if stream is not None else sys.stderr
+        self.tty = out.isatty() if tty is None else tty
         self.total = total
         self.label = label
         self.every_s = every_s
@@ -76,10 +81,10 @@ class Progress:
         self._last_line = self._start
         self._last_decile = self.done * 10 // max(1, total)
         self._bar = None
-        if self.tty:
+        if self.tty and (stream is not None or log.isEnabledFor(logging.INFO)):
             from tqdm import tqdm
 
-            self._bar = tqdm(total=total, initial=self.done, file=self.stream, unit="trial", desc=label,
+            self._bar = tqdm(total=total, initial=self.done, file=out, unit="trial", desc=label,
                              dynamic_ncols=True, leave=True)
             self._bar.set_postfix_str(self._postfix(), refresh=True)
 
@@ -113,7 +118,10 @@ class Progress:
         now = time.monotonic()
         if decile != self._last_decile or now - self._last_line >= self.every_s or self.done == self.total:
             self._last_decile, self._last_line = decile, now
-            print(self.line(), file=self.stream, flush=True)
+            if self.stream is not None:
+                print(self.line(), file=self.stream, flush=True)
+            else:
+                log.info("%s", self.line())
 
     def tick(self) -> None:
         if self._bar is not None:
