@@ -62,3 +62,57 @@ def test_refusal_carries_reason_detail_and_problems():
 def test_request_id_is_recovered_from_an_otherwise_invalid_request():
     assert messages.request_id_of(_raw(id=77, type="fly")) == 77
     assert messages.request_id_of(b"junk") is None
+
+
+# Red-team findings (issue 16): nesting and number limits on the link; refusals never echo unbounded input.
+
+def _nested(depth):
+    return b'{"proto":"rhex-link/1","schema":"rhex-design/1","id":1,"type":"ping","body":{"x":' + \
+        b"[" * depth + b"]" * depth + b"}}"
+
+
+def test_deeply_nested_request_is_malformed_not_a_recursion_error():
+    with pytest.raises(MessageError) as info:
+        decode_request(_nested(100_000))
+    assert info.value.reason == messages.MALFORMED and "nested deeper" in info.value.detail
+    assert messages.request_id_of(_nested(100_000)) is None
+
+
+def test_deeply_nested_reply_is_malformed_on_the_laptop_too():
+    reply = b'{"proto":"rhex-link/1","schema":"rhex-design/1","re":1,"type":"ack","body":{"x":' + \
+        b"[" * 100_000 + b"]" * 100_000 + b"}}"
+    with pytest.raises(MessageError) as info:
+        decode_reply(reply)
+    assert info.value.reason == messages.MALFORMED
+
+
+@pytest.mark.parametrize("literal", ["9" * 400, "-" + "9" * 30, "1e999"])
+def test_huge_request_id_is_malformed_naming_the_field(literal):
+    data = _raw().replace(b'"id": 1', b'"id": ' + literal.encode())
+    with pytest.raises(MessageError) as info:
+        decode_request(data)
+    assert info.value.reason == messages.MALFORMED and "id" in info.value.detail
+    assert len(info.value.detail) < 300
+
+
+def test_a_pushed_designs_huge_number_is_left_for_the_design_check_to_name():
+    design = nominal_design().to_json(indent=None).replace('"period_s": 2.0', '"period_s": ' + "9" * 400)
+    data = _raw(type="push").replace(b'"body": {}', b'"body": {"design": ' + design.encode() + b"}")
+    request = decode_request(data)
+    from firmware_py.runtime.acceptance import accept_design
+    from shared.link.messages import Refusal
+    from shared.schema import nominal_morphology
+
+    with pytest.raises(Refusal) as info:
+        accept_design(request.body["design"], nominal_morphology(), 0.5, False)
+    assert info.value.reason == messages.INVALID_DESIGN
+    assert [p["field"] for p in info.value.problems] == ["gait.period_s"]
+
+
+def test_refusals_echoing_hostile_input_stay_short():
+    with pytest.raises(MessageError) as info:
+        decode_request(_raw(type="x" * 7000))
+    refusal = messages.encode_refusal(1, info.value.reason, info.value.detail)
+    assert len(refusal) < 1000
+    problems = [{"field": "f" * 5000, "value": "v" * 5000, "message": "m" * 5000}] * 50
+    assert len(messages.encode_refusal(1, messages.INVALID_DESIGN, "d" * 9000, problems)) < 5000

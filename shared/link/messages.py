@@ -12,6 +12,11 @@ version and the gait schema it speaks::
 ``re`` is null when the robot cannot tell which request it answers (a damaged frame). Requests:
 ``ping``, ``status``, ``push`` (body ``design``, ``force``), ``mode`` (body ``mode``: walk, stand or
 stop), ``trial_start`` (body ``walk``: whether to walk during the trial), ``trial_stop``.
+
+Decoding goes through ``shared.json_limits``: deep nesting and numbers beyond the limits are
+``malformed``, except inside a pushed design, where they are left (as markers) for the design
+check to name as ``invalid_design`` problems. A refusal never echoes unbounded input: its detail
+and the values and fields of its problems are shortened.
 """
 
 from __future__ import annotations
@@ -21,6 +26,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+from shared import json_limits
 from shared.link.errors import MessageError
 from shared.schema import SCHEMA_ID, Problem
 
@@ -42,6 +48,11 @@ FAULT = "fault"                      # a latched safety stop forbids this until 
 NO_TRIAL = "no_trial"                # trial_stop without a running trial
 NO_POWER_SENSOR = "no_power_sensor"  # a trial needs the runtime started with --power
 INTERNAL = "internal"
+
+#: A refusal's detail, and each string in its problems, is cut to this many characters.
+MAX_DETAIL_CHARS = 400
+MAX_PROBLEM_TEXT_CHARS = 100
+MAX_PROBLEMS = 12
 
 REASONS = (BAD_FRAME, MALFORMED, UNKNOWN_VERSION, UNKNOWN_TYPE, BAD_KEY, REPLAY, INVALID_DESIGN,
            MORPHOLOGY_MISMATCH, FAULT, NO_TRIAL, NO_POWER_SENSOR, INTERNAL)
@@ -81,36 +92,64 @@ class Refusal(Exception):
 
 
 def problems_as_dicts(problems: list[Problem]) -> list[dict[str, Any]]:
-    """``shared.schema`` problems, verbatim, as JSON objects."""
+    """``shared.schema`` problems as JSON objects (values that are not JSON or too long shortened)."""
     return [{"field": p.field, "value": _jsonable(p.value), "message": p.message} for p in problems]
 
 
+def clip(text: str, limit: int) -> str:
+    """``text`` cut to ``limit`` characters, saying how long it was."""
+    if len(text) <= limit:
+        return text
+    return f"{text[:max(0, limit - 24)]}...({len(text)} characters)"
+
+
 def _jsonable(value: Any) -> Any:
-    if value is None or isinstance(value, (bool, int, str)):
-        return value
+    if value is None or isinstance(value, (bool, int)):
+        return value if not isinstance(value, int) or abs(value) < 2**64 else clip(str(value), 40)
+    if isinstance(value, str):
+        return clip(str(value), MAX_PROBLEM_TEXT_CHARS)
     if isinstance(value, float):
         return value if math.isfinite(value) else repr(value)
     try:
-        return json.loads(json.dumps(value, allow_nan=False))
+        text = json.dumps(value, allow_nan=False)
     except (TypeError, ValueError):
-        return repr(value)
+        return clip(repr(value), MAX_PROBLEM_TEXT_CHARS)
+    return json.loads(text) if len(text) <= MAX_PROBLEM_TEXT_CHARS else clip(text, MAX_PROBLEM_TEXT_CHARS)
+
+
+def _bounded_problems(problems: list[dict[str, Any]] | None) -> list[dict[str, Any]]:
+    out = []
+    for p in (problems or [])[:MAX_PROBLEMS]:
+        out.append({"field": clip(str(p.get("field", "")), MAX_PROBLEM_TEXT_CHARS), "value": _jsonable(p.get("value")),
+                    "message": clip(str(p.get("message", "")), MAX_PROBLEM_TEXT_CHARS)})
+    return out
 
 
 def _dumps(obj: dict[str, Any]) -> bytes:
     return json.dumps(obj, separators=(",", ":"), allow_nan=False).encode("utf-8")
 
 
-def _reject_constant(token: str) -> float:
-    raise ValueError(f"{token} is not allowed in a link message")
+def _parse(data: bytes) -> dict[str, Any]:
+    """The message object, numbers beyond the limits left as ``json_limits.BadNumber`` markers."""
+    try:
+        obj = json_limits.parse(data)
+    except json_limits.JsonLimitError as exc:
+        raise MessageError(MALFORMED, clip(str(exc), MAX_DETAIL_CHARS)) from exc
+    if not isinstance(obj, dict):
+        raise MessageError(MALFORMED, f"a message must be a JSON object, got {type(obj).__name__}")
+    return obj
+
+
+def _refuse_bad_numbers(obj: Any, path: str = "") -> None:
+    found = json_limits.bad_numbers(obj, path)
+    if found:
+        where, bad = found[0]
+        raise MessageError(MALFORMED, f"{where}: {bad.why} (got {str(bad)})")
 
 
 def _loads(data: bytes) -> dict[str, Any]:
-    try:
-        obj = json.loads(data.decode("utf-8"), parse_constant=_reject_constant)
-    except (UnicodeDecodeError, ValueError) as exc:
-        raise MessageError(MALFORMED, f"not JSON: {exc}") from exc
-    if not isinstance(obj, dict):
-        raise MessageError(MALFORMED, f"a message must be a JSON object, got {type(obj).__name__}")
+    obj = _parse(data)
+    _refuse_bad_numbers(obj)
     return obj
 
 
@@ -135,8 +174,8 @@ def encode_request(request: Request) -> bytes:
 def request_id_of(data: bytes) -> int | None:
     """The ``id`` of a request that may otherwise be invalid (so a refusal can name it), or None."""
     try:
-        obj = json.loads(data.decode("utf-8"), parse_constant=_reject_constant)
-    except (UnicodeDecodeError, ValueError):
+        obj = json_limits.parse(data)
+    except json_limits.JsonLimitError:
         return None
     if isinstance(obj, dict) and _is_int(obj.get("id")) and 0 <= obj["id"] < 2**63:
         return obj["id"]
@@ -145,15 +184,19 @@ def request_id_of(data: bytes) -> int | None:
 
 def decode_request(data: bytes) -> Request:
     """Parse and check a request; raises ``MessageError`` whose ``reason`` is the refusal reason."""
-    obj = _loads(data)
+    obj = _parse(data)
+    body = obj.get("body", {})
+    # A pushed design's bad numbers are its own problems (invalid_design, named by field).
+    _refuse_bad_numbers({k: v for k, v in obj.items() if k != "body"})
+    if isinstance(body, dict):
+        _refuse_bad_numbers({k: v for k, v in body.items() if k != "design"}, "body")
     _check_versions(obj)
     rid = obj.get("id")
     if not _is_int(rid) or not 0 <= rid < 2**63:
-        raise MessageError(MALFORMED, f"request id must be a non-negative integer, got {rid!r}")
+        raise MessageError(MALFORMED, f"request id must be a non-negative integer, got {clip(repr(rid), 60)}")
     kind = obj.get("type")
     if kind not in REQUEST_TYPES:
-        raise MessageError(UNKNOWN_TYPE, f"request type {kind!r}; known: {', '.join(REQUEST_TYPES)}")
-    body = obj.get("body", {})
+        raise MessageError(UNKNOWN_TYPE, f"request type {clip(repr(kind), 60)}; known: {', '.join(REQUEST_TYPES)}")
     if not isinstance(body, dict):
         raise MessageError(MALFORMED, f"body must be a JSON object, got {type(body).__name__}")
     _check_body(kind, body)
@@ -164,7 +207,8 @@ def _check_body(kind: str, body: dict[str, Any]) -> None:
     allowed = {"push": {"design", "force"}, "mode": {"mode"}, "trial_start": {"walk"}}.get(kind, set())
     unknown = sorted(set(body) - allowed)
     if unknown:
-        raise MessageError(MALFORMED, f"{kind} takes {sorted(allowed) or 'no fields'}; unknown: {unknown}")
+        raise MessageError(MALFORMED, f"{kind} takes {sorted(allowed) or 'no fields'}; unknown: "
+                                      f"{clip(repr(unknown), 120)}")
     if kind == "push":
         if "design" not in body:
             raise MessageError(MALFORMED, "push needs a design")
@@ -172,7 +216,7 @@ def _check_body(kind: str, body: dict[str, Any]) -> None:
             raise MessageError(MALFORMED, "push force must be true or false")
     elif kind == "mode":
         if body.get("mode") not in MODES:
-            raise MessageError(MALFORMED, f"mode must be one of {', '.join(MODES)}, got {body.get('mode')!r}")
+            raise MessageError(MALFORMED, f"mode must be one of {', '.join(MODES)}, got {clip(repr(body.get('mode')), 60)}")
     elif kind == "trial_start" and not isinstance(body.get("walk", True), bool):
         raise MessageError(MALFORMED, "trial_start walk must be true or false")
 
@@ -184,7 +228,8 @@ def encode_ack(re: int | None, body: dict[str, Any]) -> bytes:
 def encode_refusal(re: int | None, reason: str, detail: str, problems: list[dict[str, Any]] | None = None,
                    body: dict[str, Any] | None = None) -> bytes:
     obj: dict[str, Any] = {"proto": PROTOCOL, "schema": SCHEMA_ID, "re": re, "type": "refusal",
-                           "reason": reason, "detail": detail, "problems": problems or []}
+                           "reason": reason, "detail": clip(detail, MAX_DETAIL_CHARS),
+                           "problems": _bounded_problems(problems)}
     if body:
         obj["body"] = body
     return _dumps(obj)
