@@ -6,6 +6,12 @@ Replies to other requests (stale, from an earlier session) and frames that fail 
 are ignored. When the robot reports a damaged frame, or nothing comes back, the request is sent
 again once with a fresh counter: every request is safe to repeat (a repeated push stores the same
 design; a repeated trial start restarts the trial).
+
+With a key, nothing unauthenticated is believed that changes what the laptop does: a plain
+refusal (anyone on the wire can forge one) never moves the counter and never pre-empts the
+robot's authenticated answer. It is reported only when nothing authenticated came before the
+timeout (the robot could not verify the request: a wrong key); a plain ``bad_frame`` refusal
+makes the laptop send again sooner, which is harmless.
 """
 
 from __future__ import annotations
@@ -85,26 +91,32 @@ class LinkClient:
             outcome = self._await(rid, counter, notes)
             if outcome is None:
                 continue
-            if outcome.ok:
-                return outcome.body
-            if outcome.reason == messages.REPLAY and not last and "highest_counter" in outcome.body:
-                highest = outcome.body["highest_counter"]
+            reply, authenticated = outcome
+            if reply.ok:
+                return reply.body
+            trusted = authenticated or self.auth.key is None
+            if reply.reason == messages.REPLAY and not last and trusted and "highest_counter" in reply.body:
+                highest = reply.body["highest_counter"]
                 if isinstance(highest, int) and not isinstance(highest, bool):
                     at_least = highest + 1
                     notes.append("the robot had seen a higher counter; retried above it")
                     continue
-            raise RefusedError(outcome.reason, outcome.detail, outcome.problems, outcome.body)
+            detail = reply.detail if trusted else f"{reply.detail} (unauthenticated reply)"
+            raise RefusedError(reply.reason, detail, reply.problems, reply.body if trusted else {})
         extra = f" ({'; '.join(notes)})" if notes else ""
         raise LinkTimeoutError(f"no reply to {kind} from the robot over {self.transport.description} "
                                f"within {self.timeout_s:g} s x {self.attempts} attempts{extra}")
 
-    def _await(self, rid: int, counter: int, notes: list[str]) -> messages.Reply | None:
-        """The reply to request ``rid``; None to send again (timeout, or the robot saw a damaged frame)."""
+    def _await(self, rid: int, counter: int, notes: list[str]) -> tuple[messages.Reply, bool] | None:
+        """(the reply to request ``rid``, authenticated); None to send again (timeout, or the robot
+        saw a damaged frame). With a key, a plain refusal is held back until the deadline in case
+        the authenticated answer follows it."""
         deadline = time.monotonic() + self.timeout_s
+        held: messages.Reply | None = None
         while True:
             remaining = deadline - time.monotonic()
             if remaining <= 0:
-                return None
+                return (held, False) if held is not None else None
             for item in self._decoder.feed(self.transport.read(min(remaining, 0.1))):
                 if isinstance(item, FrameError):
                     notes.append(f"damaged reply dropped: {item}")
@@ -115,15 +127,19 @@ class LinkClient:
                 except (AuthError, MessageError) as exc:
                     notes.append(f"reply ignored: {exc}")
                     continue
+                if reply.re is None and not reply.ok and reply.reason == messages.BAD_FRAME:
+                    notes.append("the robot received a damaged frame")
+                    return None
+                if self.auth.key is not None and not authenticated:
+                    if reply.ok:
+                        notes.append("an unauthenticated ack was ignored")
+                    elif reply.re in (None, rid):
+                        # Refused before the robot could verify the request (a wrong key), or forged.
+                        held = reply
+                    continue
                 if reply.re is None and not reply.ok:
-                    if reply.reason == messages.BAD_FRAME:
-                        notes.append("the robot received a damaged frame")
-                        return None
-                    # Refused before the robot could read the request (a key problem): it is ours.
-                    return reply
+                    # Refused before the robot could read the request: it is ours.
+                    return reply, authenticated
                 if reply.re != rid:
                     continue
-                if reply.ok and self.auth.key is not None and not authenticated:
-                    notes.append("an unauthenticated ack was ignored")
-                    continue
-                return reply
+                return reply, authenticated
