@@ -1,8 +1,11 @@
-"""The plumbing the three console scripts share: subcommand registry and error handling.
+"""The plumbing the three console scripts share: subcommand registry, global options, error handling.
 
 Each subcommand lives in a module with ``register(subparsers)``, which adds its parser and sets
 ``func`` (called with the parsed arguments, returning an exit status or None for 0). Modules are
 imported when the parser is built, so they must import heavy libraries inside ``func`` only.
+
+Every command takes ``-v``/``--verbose`` and ``-q``/``--quiet`` (each may be repeated; they set the
+log level through ``shared.logs.configure`` before the subcommand runs) and ``--version``.
 
 A user mistake (``CliError``, an invalid design, a file or port that cannot be opened) prints one
 line ``PROG: error: ...`` on stderr and exits 2; anything else is a bug and prints a short message
@@ -13,12 +16,16 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import logging
 import os
 import sys
 import traceback
 from collections.abc import Callable, Sequence
 
+from shared import logs
 from shared.schema import DesignError
+
+log = logging.getLogger(__name__)
 
 
 class CliError(Exception):
@@ -34,8 +41,30 @@ USER_ERRORS: list[type[BaseException]] = [CliError, DesignError, FileNotFoundErr
                                           IsADirectoryError, NotADirectoryError]
 
 
+class _VersionAction(argparse.Action):
+    """``--version``: ``rhex-codesign X.Y.Z``, or ``rhex-robot (rhex-codesign) X.Y.Z`` for the other two
+    commands of the distribution, on stdout (the metadata is read only when asked for)."""
+
+    def __init__(self, option_strings: Sequence[str], dest: str = argparse.SUPPRESS,
+                 default: str = argparse.SUPPRESS, help: str | None = None) -> None:
+        super().__init__(option_strings, dest=dest, default=default, nargs=0, help=help)
+
+    def __call__(self, parser, namespace, values, option_string=None) -> None:
+        from shared.version import DISTRIBUTION
+
+        name = parser.prog if parser.prog == DISTRIBUTION else f"{parser.prog} ({DISTRIBUTION})"
+        print(f"{name} {_version()}")
+        parser.exit(0)
+
+
 def build_parser(prog: str, description: str, command_modules: Sequence[str]) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog=prog, description=description)
+    # Own dests: ``optimize`` and ``campaign`` have a ``--quiet`` of their own (no progress).
+    parser.add_argument("-v", "--verbose", dest="log_verbose", action="count", default=0,
+                        help="log more (-v: debug lines too)")
+    parser.add_argument("-q", "--quiet", dest="log_quiet", action="count", default=0,
+                        help="log less (-q: warnings and errors only, -qq: errors only)")
+    parser.add_argument("--version", action=_VersionAction, help="print the version and exit")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for name in command_modules:
@@ -48,6 +77,26 @@ def run(prog: str, description: str, command_modules: Sequence[str],
     parser = build_parser(prog, description, command_modules)
     args = parser.parse_args(argv)
     func: Callable[[argparse.Namespace], int | None] = args.func
+    root = logging.getLogger()
+    level_before = root.level
+    handler = logs.configure(prog, args.log_verbose - args.log_quiet)
+    try:
+        if log.isEnabledFor(logging.DEBUG):
+            log.debug("%s %s, Python %s: %s", prog, _version(), sys.version.split()[0], args.command)
+        return _call(prog, func, args)
+    finally:
+        # The command is over; a caller in the same process (a test, a script) gets its logging back.
+        root.removeHandler(handler)
+        root.setLevel(level_before)
+
+
+def _version() -> str:
+    from shared.version import version
+
+    return version()
+
+
+def _call(prog: str, func: Callable[[argparse.Namespace], int | None], args: argparse.Namespace) -> int:
     try:
         status = func(args)
     except KeyboardInterrupt:

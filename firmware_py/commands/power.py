@@ -4,11 +4,14 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import math
 import sys
 import time
 
 from shared.cli import CliError, positive_float
+
+log = logging.getLogger(__name__)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -59,7 +62,7 @@ def run(args: argparse.Namespace) -> int:
                 while sampler.running and time.monotonic() < deadline:
                     time.sleep(min(0.05, max(0.0, deadline - time.monotonic())))
             except KeyboardInterrupt:
-                print("interrupted: reporting what was measured", file=sys.stderr)
+                log.warning("interrupted: reporting what was measured")
             result = sampler.stop_trial()
         finally:
             sampler.stop()

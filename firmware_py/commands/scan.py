@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
+import logging
 
 from shared.cli import CliError
+
+log = logging.getLogger(__name__)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -33,6 +35,7 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise CliError(f"--ids: {exc}") from None
     found = 0
+    log.debug("pinging %d ID(s) on %s at %d baud", len(ids), args.bus, args.baud)
     with ServoBus.open(args.bus, args.baud) as bus:
         for info in bus.scan(ids):
             found += 1
@@ -45,6 +48,6 @@ def run(args: argparse.Namespace) -> int:
                 line["error"] = str(exc)
             print(json.dumps(line), flush=True)
     if not found:
-        print(f"rhex-robot scan: no servo answered on {args.bus} (IDs {args.ids}, {args.baud} baud)", file=sys.stderr)
+        log.error("no servo answered on %s (IDs %s, %d baud)", args.bus, args.ids, args.baud)
         return 1
     return 0

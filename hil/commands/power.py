@@ -3,13 +3,15 @@
 from __future__ import annotations
 
 import argparse
+import logging
 import signal
-import sys
 import threading
 
 from shared.cli import CliError, finite_float, positive_float
 
 CHIPS = ("ina219", "ina226", "ina260")
+
+log = logging.getLogger(__name__)
 
 
 def _address(text: str) -> int:
@@ -65,13 +67,13 @@ def run(args: argparse.Namespace) -> int:
         except PowerServerError as exc:
             raise CliError(str(exc)) from exc
         print(f"POWER {server.path}", flush=True)
-        print(f"serving a simulated {args.chip} at 0x{args.address:02X}: {args.volts:g} V, {args.amps:g} A, "
-              f"shunt {chip.shunt_ohm:g} ohm", file=sys.stderr, flush=True)
+        log.info("serving a simulated %s at 0x%02X: %g V, %g A, shunt %g ohm", args.chip, args.address, args.volts,
+                 args.amps, chip.shunt_ohm)
         interval = args.reset_every
         while not stop.wait(interval if interval else 3600.0):
             if interval:
                 chip.power_on_reset()
-                print(f"reset the {args.chip} (simulated brown-out #{chip.resets})", file=sys.stderr, flush=True)
+                log.info("reset the %s (simulated brown-out #%d)", args.chip, chip.resets)
     finally:
         server.stop()
         for s, handler in old.items():

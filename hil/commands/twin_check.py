@@ -8,7 +8,9 @@ Exit status: 0 when the efficiency through the twin is within the tolerance of `
 from __future__ import annotations
 
 import argparse
+import functools
 import json
+import logging
 import sys
 
 from shared.cli import CliError, non_negative_int, positive_float
@@ -18,6 +20,8 @@ EXIT_NOT_RUN = 4
 #: Timing of the twin worth a warning: the robot saw servo readings this stale, or this often.
 LAG_WARNING_MS = 20.0
 LATE_WARNING_SHARE = 0.01
+
+log = logging.getLogger(__name__)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -110,7 +114,8 @@ def run(args: argparse.Namespace) -> int:
         workdir.mkdir(parents=True, exist_ok=True)
         design_path = workdir / "design.json"
         design_path.write_text(design.to_json() + "\n")
-        say = (lambda line: None) if args.json else (lambda line: print(line, file=sys.stderr, flush=True))
+        # With --json the progress is for -v only: the one JSON object is what the caller wants.
+        say = functools.partial(log.log, logging.DEBUG if args.json else logging.INFO, "%s")
         try:
             result = run_check(design, design_path, workdir, terrain=args.terrain, seconds=args.seconds,
                                seed=args.seed, start=args.start, settle_s=args.settle, tolerance=args.tolerance,
@@ -129,5 +134,5 @@ def run(args: argparse.Namespace) -> int:
     else:
         _print_human(result)
     for line in result["warnings"]:
-        print(f"warning: {line}", file=sys.stderr, flush=True)
+        log.warning("%s", line)
     return 0 if result["passed"] else EXIT_FAILED
