@@ -13,7 +13,7 @@ MuJoCo steps whole 1 ms physics steps; the remainder of each advance is carried 
 simulated time never trails bus time by a step or more, and no time is lost. ``TwinBus`` times
 the stepping: how far behind the wall clock each advance finishes (``lag_s``), the share of real
 time stepping costs (``load``), and how many advances ended more than ``LATE_S`` behind, with a
-warning on standard error; and, on the bus side, the controller's timing: from each position sync
+warning in the log; and, on the bus side, the controller's timing: from each position sync
 read to the speed sync write that follows it (the runtime's sensing-to-actuation latency; the
 simulator's own trial has none), and between speed writes (the control period reached). The simulation's clock is never slowed down: when the computer cannot
 keep up, the robot sees late replies, and the counters say so.
@@ -49,8 +49,8 @@ Telemetry: ``TwinBus.snapshot()`` adds a ``"twin"`` object to every bus telemetr
 
 from __future__ import annotations
 
+import logging
 import math
-import sys
 import time
 from collections import deque
 from collections.abc import Callable, Iterable, Mapping, Sequence
@@ -68,9 +68,11 @@ from shared.legs import LEGS, MIRROR_SIGNS
 from shared.schema import Design
 from shared.xl320_motor import winding_current
 
+log = logging.getLogger(__name__)
+
 #: An advance that ends this far behind the wall clock is late: one control tick at 200 Hz.
 LATE_S = 0.005
-#: At most one lag warning on standard error this often.
+#: At most one lag warning in the log this often.
 WARN_INTERVAL_S = 2.0
 #: The window over which ``load`` is measured.
 LOAD_WINDOW_S = 1.0
@@ -294,7 +296,7 @@ class TwinBus(SimulatedBus):
             raise TwinError(f"the bus's servo IDs {ids} are not the twin's {world.servo_ids} (one per leg)")
         kwargs.setdefault("supply_v", world.supply_voltage_v)
         self.late_s = late_s
-        self.warn = warn or (lambda line: print(line, file=sys.stderr, flush=True))
+        self.warn = warn or (lambda line: log.warning("%s", line))
         self.cost_clock = cost_clock
         self.lag_s = 0.0
         self.max_lag_s = 0.0

@@ -7,11 +7,14 @@ INA chip in the same process reads the bus's supply voltage and total current.
 from __future__ import annotations
 
 import argparse
+import logging
 import math
 import signal
 import sys
 
 from shared.cli import CliError, non_negative_int, positive_float
+
+log = logging.getLogger(__name__)
 
 FAULT_HELP = """\
 fault SPEC, repeatable: KIND[@IDS][=VALUE][+AFTER_S]
@@ -227,7 +230,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         server.serve_forever()
     except _simulation_errors() as exc:
-        print(f"rhex-hil bus: the twin's simulation stopped: {exc}", file=sys.stderr, flush=True)
+        log.error("the twin's simulation stopped: %s", exc)
         return 1
     finally:
         server.close()
