@@ -44,6 +44,7 @@ from hil.twin import TwinBus, TwinWorld  # noqa: E402
 from hil.twin_check import run_check, steady_reference  # noqa: E402
 from offboard.sim import trial as trial_module  # noqa: E402
 from offboard.sim.trial import Walk, evaluate  # noqa: E402
+from shared.controller import Mode  # noqa: E402
 from shared.schema import load_design  # noqa: E402
 
 
@@ -66,9 +67,9 @@ def runtime_on_sim_time(design, seconds: float, *, start: str, ramp_s: float = 2
 
             driver.write_speeds = late_write
         config = replace(RobotConfig(), start_ramp_s=ramp_s)
-        runtime = Runtime(config, driver, design, clock=clock, sleep=clock.sleep, log=lambda line: None)
+        runtime = Runtime(config, driver, design, clock=clock, sleep=clock.sleep)
         period = 1.0 / config.rate_hz
-        runtime.setup("stop")
+        runtime.loop.setup("stop")
         t0 = clock.now
         k = 0
 
@@ -77,17 +78,17 @@ def runtime_on_sim_time(design, seconds: float, *, start: str, ramp_s: float = 2
             for _ in range(n):
                 k += 1
                 clock.now = t0 + k * period
-                runtime.step(clock.now)
+                runtime.loop.step(clock.now)
 
         tick(20)
-        runtime._cmd_mode(clock.now, "walk")
+        runtime.loop.set_mode(clock.now, Mode.WALK)
         if start == "walking":
             tick(int(round((ramp_s + settle_s) / period)))
         world.mark()
         e0, s0 = world.energy_j, world.sim_time_s
         tick(int(round(seconds / period)))
         progress, energy, span = world.progress_m(), world.energy_j - e0, world.sim_time_s - s0
-        assert runtime.fault is None, runtime.fault
+        assert runtime.loop.fault is None, runtime.loop.fault
         return {"efficiency_m_per_j": progress / energy, "speed_mps": progress / span, "mean_power_w": energy / span}
     finally:
         driver.close()

@@ -4,7 +4,10 @@ whegs, battery limits, loop and safety settings, and the link key file.
 Every section and key is optional (the defaults are the MiniRHex as built); an unknown section or
 key is an error, so a typo cannot silently leave a default in force. ``examples/robot.toml`` shows
 every key with its default and unit. Angles are written in degrees in the file and held in radians
-here; relative paths (the key file) are relative to the config file's folder.
+here; relative paths (the key file) are relative to the config file's folder. Numbers are checked
+without converting them first (a 400-digit integer is out of range, not an ``OverflowError``), and
+TOML nested too deeply to parse is an error like any other. The link needs a key file unless
+``[link] insecure = true`` says, explicitly, that unauthenticated requests are accepted.
 """
 
 from __future__ import annotations
@@ -16,12 +19,17 @@ from pathlib import Path
 from typing import Any
 
 from firmware_py.errors import ConfigError
+from shared.json_limits import is_finite_number
+from shared.controller import ControllerSettings
 from shared.leg_control import Gains
 from shared.legs import LEGS
 from shared.schema import MORPHOLOGY_PARAMETERS, Morphology, nominal_morphology
 from shared.xl320_units import DEFAULT_ZERO_OFFSET_RAD
 
 MODES = ("walk", "stand", "stop")
+#: The robot's name is in every status reply; a config file is a few kilobytes.
+MAX_NAME_CHARS = 64
+MAX_CONFIG_BYTES = 256 * 1024
 
 
 @dataclass(frozen=True)
@@ -40,8 +48,7 @@ class RobotConfig:
     legs: tuple[LegConfig, ...] = field(default_factory=lambda: tuple(
         LegConfig(leg.number, leg.name, leg.number, DEFAULT_ZERO_OFFSET_RAD, leg.mirror_sign) for leg in LEGS))
     gains: Gains = field(default_factory=Gains)
-    # [loop]
-    rate_hz: float = 200.0
+    # [loop] (the control rate is gains.control_rate_hz)
     stall_periods: int = 20          # watchdog: zero speeds if the loop has not ticked for this many periods
     health_every_ticks: int = 10     # one servo's voltage/temperature/error read every this many ticks
     max_bus_failures: int = 5        # consecutive failed exchanges before a bus fault stops the legs
@@ -57,6 +64,7 @@ class RobotConfig:
     battery_debounce_s: float = 0.5
     # [link]
     key_file: Path | None = None
+    insecure: bool = False           # accept unauthenticated link requests (no key): must be said explicitly
     link_watchdog_s: float = 0.0     # 0 = off; else stop walking after this long without a valid request
     link_baud: int = 115200
     # [bus]
@@ -76,8 +84,17 @@ class RobotConfig:
     def zero_offsets_rad(self) -> tuple[float, ...]:
         return tuple(leg.zero_offset_rad for leg in self.legs)
 
+    @property
+    def rate_hz(self) -> float:
+        """The control rate (one setting: the controller's gains carry it to both sides)."""
+        return self.gains.control_rate_hz
+
+    @property
+    def controller_settings(self) -> ControllerSettings:
+        return ControllerSettings(self.gains, self.start_ramp_s, self.switch_blend_s, self.stand_pose_rad)
+
     def with_rate(self, rate_hz: float) -> RobotConfig:
-        return replace(self, rate_hz=rate_hz, gains=replace(self.gains, control_rate_hz=rate_hz))
+        return replace(self, gains=replace(self.gains, control_rate_hz=rate_hz))
 
 
 _LEG_NAMES = tuple(leg.name for leg in LEGS)
@@ -87,9 +104,14 @@ _GAIN_KEYS = {
     "full_speed_rad_s": ("full_speed_rad_s", 1.0),
     "recovery_speed_rad_s": ("recovery_speed_rad_s", 1.0),
     "dead_zone_margin_deg": ("dead_zone_margin_rad", math.pi / 180.0),
-    "dead_zone_half_width_deg": ("dead_zone_half_width_rad", math.pi / 180.0),
 }
 SECTIONS = ("robot", "legs", "loop", "gains", "gait", "whegs", "battery", "link", "bus", "power")
+
+
+def _shown(value: Any) -> str:
+    """``repr`` of a bad value, shortened (a 400-digit number is quoted by its length)."""
+    text = repr(value)
+    return text if len(text) <= 40 else f"{text[:20]}...({len(text)} characters)"
 
 
 class _Section:
@@ -112,12 +134,12 @@ class _Section:
         value = self._get(key)
         if value is None:
             return default
-        if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
-            self.problems.append(f"{self.name}.{key}: must be a number{' in ' + unit if unit else ''} (got {value!r})")
+        if not is_finite_number(value):
+            self.problems.append(f"{self.name}.{key}: must be a number{' in ' + unit if unit else ''} (got {_shown(value)})")
             return default
         if not lo <= value <= hi:
             self.problems.append(f"{self.name}.{key}: out of range: allowed {lo:g} .. {hi:g}{' ' + unit if unit else ''} "
-                                 f"(got {value!r})")
+                                 f"(got {_shown(value)})")
             return default
         return float(value)
 
@@ -132,22 +154,35 @@ class _Section:
         if value is None:
             return default
         if not isinstance(value, int) or isinstance(value, bool):
-            self.problems.append(f"{self.name}.{key}: must be a whole number (got {value!r})")
+            self.problems.append(f"{self.name}.{key}: must be a whole number (got {_shown(value)})")
             return default
         if not lo <= value <= hi:
-            self.problems.append(f"{self.name}.{key}: out of range: allowed {lo} .. {hi} (got {value!r})")
+            self.problems.append(f"{self.name}.{key}: out of range: allowed {lo} .. {hi} (got {_shown(value)})")
             return default
         return value
 
-    def text(self, key: str, default: str | None, choices: tuple[str, ...] | None = None) -> str | None:
+    def flag(self, key: str, default: bool) -> bool:
+        value = self._get(key)
+        if value is None:
+            return default
+        if not isinstance(value, bool):
+            self.problems.append(f"{self.name}.{key}: must be true or false (got {_shown(value)})")
+            return default
+        return value
+
+    def text(self, key: str, default: str | None, choices: tuple[str, ...] | None = None,
+             max_chars: int = 4096) -> str | None:
         value = self._get(key)
         if value is None:
             return default
         if not isinstance(value, str) or not value:
-            self.problems.append(f"{self.name}.{key}: must be a non-empty string (got {value!r})")
+            self.problems.append(f"{self.name}.{key}: must be a non-empty string (got {_shown(value)})")
+            return default
+        if len(value) > max_chars:
+            self.problems.append(f"{self.name}.{key}: at most {max_chars} characters (got {len(value)})")
             return default
         if choices and value not in choices:
-            self.problems.append(f"{self.name}.{key}: must be one of {', '.join(choices)} (got {value!r})")
+            self.problems.append(f"{self.name}.{key}: must be one of {', '.join(choices)} (got {_shown(value)})")
             return default
         return value
 
@@ -159,10 +194,14 @@ class _Section:
 def parse_config(text: str, source: str | Path | None = None) -> RobotConfig:
     """Build a ``RobotConfig`` from TOML text; raises ``ConfigError`` listing every problem."""
     where = str(source) if source is not None else "<config>"
+    if len(text) > MAX_CONFIG_BYTES:
+        raise ConfigError(f"{where}: {len(text)} characters; a robot config is at most {MAX_CONFIG_BYTES}")
     try:
         doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{where}: not valid TOML: {exc}") from exc
+    except RecursionError as exc:
+        raise ConfigError(f"{where}: not valid TOML: arrays or tables nested too deeply") from exc
     problems: list[str] = []
     for name in sorted(set(doc) - set(SECTIONS)):
         problems.append(f"[{name}]: unknown section; known: {', '.join(SECTIONS)}")
@@ -170,7 +209,7 @@ def parse_config(text: str, source: str | Path | None = None) -> RobotConfig:
     base_dir = Path(source).resolve().parent if source is not None else Path.cwd()
 
     robot = _Section("robot", doc.get("robot", {}), problems)
-    name = robot.text("name", base.name)
+    name = robot.text("name", base.name, max_chars=MAX_NAME_CHARS)
     start_mode = robot.text("start_mode", base.start_mode, MODES)
     robot.finish()
 
@@ -229,6 +268,9 @@ def parse_config(text: str, source: str | Path | None = None) -> RobotConfig:
     link = _Section("link", doc.get("link", {}), problems)
     key_text = link.text("key_file", None)
     key_file = (base_dir / key_text) if key_text else None
+    insecure = link.flag("insecure", base.insecure)
+    if insecure and key_file is not None:
+        problems.append("link.insecure: true contradicts link.key_file (a keyed link is authenticated); leave one out")
     link_watchdog_s = link.number("watchdog_s", base.link_watchdog_s, 0.0, 3600.0, "s")
     link_baud = link.integer("baud", base.link_baud, 300, 20_000_000)
     link.finish()
@@ -248,11 +290,11 @@ def parse_config(text: str, source: str | Path | None = None) -> RobotConfig:
         raise ConfigError(f"{where}: " + "; ".join(problems))
     return RobotConfig(
         name=name or base.name, start_mode=start_mode or base.start_mode, legs=tuple(legs), gains=gains,
-        rate_hz=rate_hz, stall_periods=stall_periods, health_every_ticks=health_every,
+        stall_periods=stall_periods, health_every_ticks=health_every,
         max_bus_failures=max_bus_failures, start_ramp_s=start_ramp_s, switch_blend_s=switch_blend_s,
         stand_pose_rad=math.radians(stand_pose_deg), whegs=Morphology(**wheg_values),
         wheg_tolerance_mm=tolerance, battery_min_v=battery_min_v, battery_debounce_s=debounce,
-        key_file=key_file, link_watchdog_s=link_watchdog_s, link_baud=link_baud, bus_baud=bus_baud,
+        key_file=key_file, insecure=insecure, link_watchdog_s=link_watchdog_s, link_baud=link_baud, bus_baud=bus_baud,
         return_delay_s=return_delay_us * 1e-6,
         shunt_ohm=shunt, max_amps=max_amps,
         power_rate_hz=power_rate, source=Path(source) if source is not None else None)

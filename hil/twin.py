@@ -19,7 +19,7 @@ simulator's own trial has none), and between speed writes (the control period re
 keep up, the robot sees late replies, and the counters say so.
 
 Start: ``TwinWorld.from_design`` starts the robot as ``evaluate``'s trial does (the home keyframe,
-then the simulator's own half-second settle holding the gait's pose of time 0), and by default
+then the trial's half-second settle in the stand pose), and by default
 holds the physics there until a servo's torque is first enabled: the robot waits in its start
 pose while the runtime starts, instead of folding onto its belly on unpowered legs.
 
@@ -56,15 +56,16 @@ from collections import deque
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from typing import Any
 
-from firmware_py.xl320 import control_table as ct
-from firmware_py.xl320 import protocol as p
+from hil import xl320_control_table as ct
+from hil import xl320_protocol as p
 from hil.bus_sim import SimulatedBus
 from hil.servo_physics import DEFAULT_AMBIENT_C, DEFAULT_SUPPLY_V, PlantCommand, ThermalModel
 from offboard.sim import scoring
 from offboard.sim.plant import RobotPlant
-from offboard.sim.trial import SETTLE_S, hold_start_pose
-from shared.gait_tick import GaitController, default_mounts
+from offboard.sim.trial import SETTLE_S, stand_to_settle
+from shared.controller import RobotController
 from shared.legs import LEGS, MIRROR_SIGNS
+from shared.mounts import default_mounts
 from shared.schema import Design
 from shared.xl320_motor import winding_current
 
@@ -171,9 +172,8 @@ class TwinWorld:
         """The twin of ``design`` on ``terrain``, servo IDs and zero offsets from a ``RobotConfig``
         (``firmware_py.config``; None: the defaults the runtime uses without a config file).
 
-        It starts as ``evaluate``'s trial does: the home keyframe (legs at the gait's pose of time
-        0), then ``settle_s`` of holding that pose with the simulator's own controller (stand
-        gain), so the robot rests on its whegs. With ``hold`` the physics then waits for the
+        It starts as ``evaluate``'s trial does: the home keyframe (legs at the stand pose), then
+        ``settle_s`` of standing under the robot's controller, so the robot rests on its whegs. With ``hold`` the physics then waits for the
         runtime: the robot stays in that pose until a servo's torque is first enabled (otherwise
         its unpowered legs would fold under it while the runtime starts).
         """
@@ -183,7 +183,8 @@ class TwinWorld:
             config = RobotConfig()
         plant = RobotPlant(design, terrain, seed, supply_voltage_v=supply_v, zero_offsets_rad=config.zero_offsets_rad)
         if settle_s > 0.0:
-            hold_start_pose(plant, GaitController(design.gait, default_mounts(plant.zero_offsets_rad)), settle_s)
+            controller = RobotController(design.gait, default_mounts(plant.zero_offsets_rad), config.controller_settings)
+            stand_to_settle(plant, controller, settle_s)
         return cls(plant, config.servo_ids, hold=hold)
 
     # --- PlantWorld ------------------------------------------------------------------------------

@@ -16,10 +16,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from shared.angles import TWO_PI
 from shared.legs import PHASE_OFFSETS
 from shared.schema import Gait
-
-TWO_PI = 2.0 * math.pi
 
 
 @dataclass(frozen=True)
@@ -119,13 +118,16 @@ class BuehlerClock:
 
     def targets(self, t_s: float) -> list[tuple[float, float]]:
         """(angle rad, rate rad/s) for each of the six legs at time ``t_s``, leg order 1..6."""
-        # ``angle`` and ``rate`` fused (the same arithmetic): this runs six times per control tick.
-        base = t_s / self.period_s
+        return self.targets_at_phase(t_s / self.period_s)
+
+    def targets_at_phase(self, base_phase: float) -> list[tuple[float, float]]:
+        """(angle rad, rate rad/s) for each of the six legs at base phase ``base_phase`` (cycles)."""
+        # ``angle`` and ``rate`` fused (the same arithmetic): this runs once per control tick.
         start, end = self.phase_slow_start, self.phase_slow_end
         slow, fast, period = self.slow_per_cycle, self.fast_per_cycle, self.period_s
         out = []
         for offset in PHASE_OFFSETS:
-            phase = base + offset
+            phase = base_phase + offset
             turns = math.floor(phase)
             u = phase - turns
             if u < start:

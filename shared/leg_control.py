@@ -10,17 +10,17 @@ scaled to the servo's output ratio (ratio 1.0 = ``full_speed_rad_s``, the firmwa
 ``theta`` is unknown) the leg runs open loop at the recovery speed in the direction it entered, and
 closed-loop control resumes once the reading is back and clear of the dead zone by a margin.
 
-The robot's runtime and the simulator call ``leg_command`` with the same gains at the same rate.
+The robot's runtime and the simulator call ``leg_command`` (through ``shared.controller``) with
+the same gains at the same rate, ``Gains.control_rate_hz``: the one place the control rate is set.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
-TWO_PI = 2.0 * math.pi
-DEG = math.pi / 180.0
+from shared.angles import DEG, wrap_angle
+from shared.xl320_units import DEAD_ZONE_HALF_WIDTH_RAD
 
 
 @dataclass(frozen=True)
@@ -37,17 +37,15 @@ class Gains:
     recovery_speed_rad_s: float = 4.0
     # How far clear of the dead zone a reading must be before closed-loop control resumes.
     dead_zone_margin_rad: float = 12.0 * DEG
-    # Half-width of the sensor's blind arc (the XL-320 covers 300 of 360 deg).
-    dead_zone_half_width_rad: float = 30.0 * DEG
+    # The control loop's rate, on the robot and in the simulator alike.
     control_rate_hz: float = 200.0
+
+    @property
+    def tick_s(self) -> float:
+        return 1.0 / self.control_rate_hz
 
 
 DEFAULT_GAINS = Gains()
-
-
-def wrap_angle(angle_rad: float) -> float:
-    """Shortest signed equivalent of ``angle_rad`` in [-pi, pi)."""
-    return (angle_rad + math.pi) % TWO_PI - math.pi
 
 
 class LegState(NamedTuple):
@@ -71,19 +69,18 @@ def leg_command(target_rad: float, target_rate_rad_s: float, measured_rad: float
     """
     if measured_rad is not None and state.recovering:
         clear = abs(wrap_angle(measured_rad - dead_zone_centre_rad))
-        if clear < gains.dead_zone_half_width_rad + gains.dead_zone_margin_rad:
+        if clear < DEAD_ZONE_HALF_WIDTH_RAD + gains.dead_zone_margin_rad:
             measured_rad = None  # still too close to the blind arc to trust
     if measured_rad is None:
         direction = state.recovering or state.last_direction or 1
         speed = direction * max(gains.recovery_speed_rad_s, abs(target_rate_rad_s))
-        return _ratio(speed, gains), LegState(direction, direction)
-    # wrap_angle and _ratio written out: this runs for six legs at 200 Hz on the robot and in every trial.
-    speed = target_rate_rad_s + kp_per_s * ((target_rad - measured_rad + math.pi) % TWO_PI - math.pi)
+        return speed_ratio(speed, gains), LegState(direction, direction)
+    speed = target_rate_rad_s + kp_per_s * wrap_angle(target_rad - measured_rad)
     direction = 1 if speed > 0 else -1 if speed < 0 else state.last_direction
-    ratio = speed / gains.full_speed_rad_s
-    return (-1.0 if ratio < -1.0 else 1.0 if ratio > 1.0 else ratio), LegState(0, direction)
+    return speed_ratio(speed, gains), LegState(0, direction)
 
 
-def _ratio(speed_rad_s: float, gains: Gains) -> float:
+def speed_ratio(speed_rad_s: float, gains: Gains = DEFAULT_GAINS) -> float:
+    """A leg speed as the servo's output ratio, clipped to [-1, 1]."""
     ratio = speed_rad_s / gains.full_speed_rad_s
     return -1.0 if ratio < -1.0 else 1.0 if ratio > 1.0 else ratio

@@ -13,11 +13,14 @@ from __future__ import annotations
 
 import math
 
-TWO_PI = 2.0 * math.pi
+from shared.angles import TWO_PI, wrap_angle
+
 RAW_POSITION_MAX = 1023
 SENSOR_RANGE_RAD = math.radians(300.0)
 RAD_PER_POSITION_UNIT = SENSOR_RANGE_RAD / RAW_POSITION_MAX  # 0.293 deg
-DEAD_ZONE_CENTRE_SERVO_RAD = math.radians(330.0)
+#: The blind arc, 300..360 deg of the servo frame: its centre and half its width.
+DEAD_ZONE_CENTRE_SERVO_RAD = 0.5 * (SENSOR_RANGE_RAD + TWO_PI)
+DEAD_ZONE_HALF_WIDTH_RAD = 0.5 * (TWO_PI - SENSOR_RANGE_RAD)
 DIRECTION_BIT = 0x400
 MAGNITUDE_MASK = 0x3FF
 VOLTS_PER_UNIT = 0.1
@@ -61,7 +64,7 @@ def leg_to_servo_angle(leg_rad: float, mirror_sign: int, zero_offset_rad: float)
 
 def servo_to_leg_angle(servo_rad: float, mirror_sign: int, zero_offset_rad: float) -> float:
     """Leg-frame angle in [-pi, pi) of a servo-frame angle."""
-    return (mirror_sign * (servo_rad - zero_offset_rad) + math.pi) % TWO_PI - math.pi
+    return wrap_angle(mirror_sign * (servo_rad - zero_offset_rad))
 
 
 def dead_zone_centre_leg(mirror_sign: int, zero_offset_rad: float) -> float:

@@ -16,14 +16,15 @@ import pytest
 
 from firmware_py.config import RobotConfig
 from firmware_py.runtime.robot import Runtime
+from firmware_py.runtime.safety import LegStallDetector
 from firmware_py.state_store import StateStore
 from firmware_py.xl320.driver import ServoBus
 from hil.bus_faults import parse_fault
 from hil.bus_sim import SimulatedBus
 from hil.serial_handlers.protocol_rhexsim import unregister_bus, url_for
 from hil.sim_time import PortTime, SimClock
+from shared.angles import wrap_angle
 from shared.buehler import clock_for
-from shared.leg_control import wrap_angle
 from shared.legs import PHASE_OFFSETS
 from shared.link import messages
 from shared.link.messages import Refusal, Request
@@ -43,15 +44,14 @@ class Rig:
         self.url = url_for(self.sim)
         self.bus = ServoBus.open(self.url)
         self.config = config or RobotConfig()
-        self.logs: list[str] = []
         self.rt = Runtime(self.config, self.bus, design or nominal_design(), store=store, clock=self.time,
-                          sleep=self.time.sleep, log=self.logs.append)
+                          sleep=self.time.sleep)
         self.period = 1.0 / self.config.rate_hz
 
     def tick(self, n=1, each=None):
         for _ in range(n):
             self.time.now += self.period
-            self.rt.step(self.time.now)
+            self.rt.loop.step(self.time.now)
             if each is not None:
                 each()
 
@@ -61,7 +61,7 @@ class Rig:
     def leg_angles(self):
         snap = self.sim.snapshot()["servos"]
         return [servo_to_leg_angle(snap[str(leg.servo_id)]["angle_rad"], m.mirror_sign, m.zero_offset_rad)
-                for leg, m in zip(self.config.legs, self.rt.mounts)]
+                for leg, m in zip(self.config.legs, self.rt.loop.mounts)]
 
     def servo_state(self):
         return {k: (v["goal_speed_raw"], v["torque_enable"]) for k, v in self.sim.snapshot()["servos"].items()}
@@ -90,8 +90,8 @@ def rig(monkeypatch):
 
 
 def _walk(r):
-    r.rt.setup("walk")
-    assert r.rt.mode == "walk", r.logs
+    r.rt.loop.setup("walk")
+    assert r.rt.loop.mode == "walk"
 
 
 def test_walking_legs_follow_the_clock_within_tolerance(rig):
@@ -101,7 +101,7 @@ def test_walking_legs_follow_the_clock_within_tolerance(rig):
     errors = []
 
     def record():
-        targets = r.rt.trajectory.targets(r.time.now)
+        targets = r.rt.loop.trajectory.targets(r.time.now)
         errors.extend(abs(wrap_angle(a - t)) for a, (t, _) in zip(r.leg_angles(), targets))
 
     r.seconds(4.0, record)
@@ -109,8 +109,8 @@ def test_walking_legs_follow_the_clock_within_tolerance(rig):
     # Closed loop outside the blind arc; crossing it is open loop, so the worst case is larger.
     assert math.degrees(errors[len(errors) // 2]) < 5.0
     assert math.degrees(errors[-1]) < 25.0
-    stats = r.rt.loop_stats()
-    assert stats["bus_errors"] == 0 and r.rt.fault is None
+    stats = r.rt.loop.loop_stats()
+    assert stats["bus_errors"] == 0 and r.rt.loop.fault is None
 
 
 def test_tripods_stay_half_a_period_apart_and_turn_once_per_period(rig):
@@ -124,7 +124,7 @@ def test_tripods_stay_half_a_period_apart_and_turn_once_per_period(rig):
         turned = (end[str(leg.servo_id)]["unwrapped_rad"] - start[str(leg.servo_id)]["unwrapped_rad"]) * leg.mirror_sign
         assert turned == pytest.approx(2 * 2 * math.pi, abs=0.3)
     clock = clock_for(nominal_design().gait)
-    phase = r.rt.trajectory.phase(r.time.now)
+    phase = r.rt.loop.trajectory.phase(r.time.now)
     for angle, off in zip(r.leg_angles(), PHASE_OFFSETS):
         assert abs(wrap_angle(angle - clock.angle(phase + off))) < math.radians(25)
 
@@ -143,7 +143,7 @@ def test_start_up_from_scattered_legs_has_no_jump_and_settles(rig):
 
     r.seconds(r.config.start_ramp_s + 1.0, step)
     assert worst < 12.5 * r.period * 1.2  # never faster than the servo's no-load speed
-    targets = r.rt.trajectory.targets(r.time.now)
+    targets = r.rt.loop.trajectory.targets(r.time.now)
     assert max(abs(wrap_angle(a - t)) for a, (t, _) in zip(r.leg_angles(), targets)) < math.radians(25)
 
 
@@ -161,7 +161,7 @@ def test_push_switches_at_the_cycle_boundary_and_the_loop_never_misses_a_tick(ri
 
     t = threading.Thread(target=push)
     t.start()
-    while r.rt._commands.empty() and t.is_alive():
+    while r.rt.loop.commands.empty() and t.is_alive():
         time.sleep(0.001)  # validation and the atomic store happen on the link thread
     ticks = 0
     while "ack" not in result and ticks < 50:
@@ -173,9 +173,9 @@ def test_push_switches_at_the_cycle_boundary_and_the_loop_never_misses_a_tick(ri
     ack = result["ack"]
     assert ack["takes_effect"] == "at the next cycle boundary" and 0 <= ack["switch_in_s"] <= 2.0
     assert store.load_design()[0] == Design(FAST)
-    assert r.rt.trajectory.gait == nominal_design().gait
+    assert r.rt.loop.trajectory.gait == nominal_design().gait
     r.seconds(2.5)
-    [switch] = r.rt.trajectory.switches
+    [switch] = r.rt.loop.trajectory.switches
     assert switch.gait == FAST and switch.phase == math.floor(switch.phase)
 
 
@@ -195,7 +195,7 @@ def test_invalid_push_is_refused_and_the_running_gait_is_unchanged(rig, tmp_path
     with pytest.raises(Refusal) as info:
         r.rt.handle(Request("push", 3, {"design": other_whegs, "force": False}))
     assert info.value.reason == messages.MORPHOLOGY_MISMATCH
-    assert r.rt.trajectory.gait == nominal_design().gait and r.rt.trajectory.pending is None
+    assert r.rt.loop.trajectory.gait == nominal_design().gait and r.rt.loop.trajectory.pending is None
     assert not store.design_path.exists()
 
 
@@ -204,7 +204,7 @@ def test_shutdown_leaves_every_servo_at_zero_speed_with_torque_off(rig):
     _walk(r)
     r.seconds(1.0)
     assert all(torque == 1 for _, torque in r.servo_state().values())
-    assert r.rt.safe_stop()
+    assert r.rt.loop.safe_stop()
     assert r.servo_state() == {str(i): (0, 0) for i in range(1, 7)}
 
 
@@ -214,8 +214,8 @@ def test_silent_servo_stops_all_legs_after_a_few_failures_and_status_still_answe
     r.seconds(0.5)
     r.sim.add_fault(parse_fault("silent@3"))
     r.tick(r.config.max_bus_failures + 2)
-    assert r.rt.mode == "stop" and r.rt.fault.kind == "bus"
-    assert "consecutive bus failures" in r.rt.fault.detail
+    assert r.rt.loop.mode == "stop" and r.rt.loop.fault.kind == "bus"
+    assert "consecutive bus failures" in r.rt.loop.fault.detail
     state = r.servo_state()
     assert all(state[str(i)] == (0, 0) for i in (1, 2, 4, 5, 6))
     status = r.rt.handle(Request("status", 4))
@@ -225,7 +225,7 @@ def test_silent_servo_stops_all_legs_after_a_few_failures_and_status_still_answe
     assert info.value.reason == messages.FAULT
     r.sim.clear_faults()
     assert _mode(r, "walk")["mode"] == "walk"
-    assert r.rt.fault is None
+    assert r.rt.loop.fault is None
 
 
 def test_occasional_dropped_reply_is_retried_not_a_fault(rig):
@@ -233,8 +233,8 @@ def test_occasional_dropped_reply_is_retried_not_a_fault(rig):
     _walk(r)
     r.sim.add_fault(parse_fault("drop@2=0.05"))
     r.seconds(2.0)
-    assert r.rt.fault is None and r.rt.mode == "walk"
-    assert r.rt.bus_errors > 0
+    assert r.rt.loop.fault is None and r.rt.loop.mode == "walk"
+    assert r.rt.loop.bus_errors > 0
 
 
 def test_low_battery_from_the_servos_stops_the_legs_after_the_debounce(rig):
@@ -243,25 +243,79 @@ def test_low_battery_from_the_servos_stops_the_legs_after_the_debounce(rig):
     r.seconds(0.5)
     r.sim.add_fault(parse_fault("lowvolt=6.2"))
     r.seconds(0.3)
-    assert r.rt.fault is None  # not yet: a short sag is not a flat battery
+    assert r.rt.loop.fault is None  # not yet: a short sag is not a flat battery
     r.seconds(1.0)
-    assert r.rt.fault.kind == "battery" and "6.20 V" in r.rt.fault.detail
-    assert r.rt.mode == "stop"
+    assert r.rt.loop.fault.kind == "battery" and "6.20 V" in r.rt.loop.fault.detail
+    assert r.rt.loop.mode == "stop"
     with pytest.raises(Refusal, match="still below"):
         _mode(r, "walk")
 
 
 def test_stalled_servo_raises_an_alert_that_stops_the_legs_and_a_reboot_clears_it(rig):
     r = rig()
+    r.rt.loop.leg_stall = LegStallDetector(6, 10, 1.0, 1.0, min_commanded_rad=math.inf, blind_factor=math.inf)  # the servo's own overload rule, not the runtime's check
     _walk(r)
     r.sim.add_fault(parse_fault("stuck@1"))
     r.seconds(3.0)
-    assert r.rt.fault is not None and r.rt.fault.kind == "servo", r.logs
-    assert "servo 1 (front_left)" in r.rt.fault.detail
-    assert r.rt.mode == "stop"
+    assert r.rt.loop.fault is not None and r.rt.loop.fault.kind == "servo"
+    assert "servo 1 (front_left)" in r.rt.loop.fault.detail
+    assert r.rt.loop.mode == "stop"
     r.sim.clear_faults()
     assert _mode(r, "stand")["mode"] == "stand"
-    assert r.rt.fault is None and r.sim.snapshot()["servos"]["1"]["hardware_error_status"] == 0
+    assert r.rt.loop.fault is None and r.sim.snapshot()["servos"]["1"]["hardware_error_status"] == 0
+
+
+def _stuck_reaction(r, after_s, leg=3):
+    """Walk, jam ``leg`` ``after_s`` after the ramp; (seconds to the fault, the fault, blind when jammed)."""
+    _walk(r)
+    r.seconds(r.config.start_ramp_s + after_s)
+    blind = r.rt.loop.readings[leg - 1] is None
+    r.sim.add_fault(parse_fault(f"stuck@{leg}"))
+    stuck_at = r.time.now
+    for _ in range(200):
+        r.tick()
+        if r.rt.loop.fault is not None:
+            break
+    return r.time.now - stuck_at, r.rt.loop.fault, blind
+
+
+@pytest.mark.parametrize("after_s", [0.3, 0.75, 1.2])
+def test_a_stuck_leg_stops_the_legs_within_100_ms_naming_the_leg(rig, after_s):
+    r = rig()
+    took_s, fault, blind = _stuck_reaction(r, after_s)
+    assert not blind
+    assert fault is not None and fault.kind == "stall" and "servo 3 (rear_left)" in fault.detail
+    assert took_s <= 0.100
+    assert all(speed in (0, 1024) and torque == 0 for speed, torque in r.servo_state().values())
+    r.sim.clear_faults()
+    assert _mode(r, "walk")["mode"] == "walk" and r.rt.loop.fault is None
+
+
+def test_a_leg_stuck_inside_its_blind_arc_is_caught_by_the_time_it_stays_blind(rig):
+    r = rig()
+    took_s, fault, blind = _stuck_reaction(r, 1.65)
+    assert blind
+    assert fault is not None and fault.kind == "stall" and "servo 3 (rear_left)" in fault.detail
+    assert took_s <= 0.75
+
+
+def test_walking_never_trips_the_stall_check(rig):
+    r = rig()
+    _walk(r)
+    r.seconds(8.0)
+    assert r.rt.loop.fault is None
+
+
+def test_lost_replies_stop_the_legs_within_three_ticks_while_the_bus_still_transmits(rig):
+    r = rig()
+    _walk(r)
+    r.seconds(r.config.start_ramp_s + 0.3)
+    assert any(speed not in (0, 1024) for speed, _ in r.servo_state().values())
+    r.sim.add_fault(parse_fault("drop"))
+    r.tick(3)
+    assert all(speed in (0, 1024) for speed, _ in r.servo_state().values())
+    r.tick(10)
+    assert r.rt.loop.fault is not None and r.rt.loop.fault.kind == "bus"
 
 
 def test_stall_watchdog_zeroes_speeds_and_the_loop_re_enters_through_the_ramp(rig):
@@ -270,12 +324,12 @@ def test_stall_watchdog_zeroes_speeds_and_the_loop_re_enters_through_the_ramp(ri
     r.seconds(1.0)
     assert any(speed != 0 for speed, _ in r.servo_state().values())
     r.time.now += 0.2  # the loop is stuck for 200 ms
-    assert r.rt.watchdog.check()
+    assert r.rt.loop.watchdog.check()
     assert all(speed == 0 for speed, _ in r.servo_state().values())
-    assert not r.rt.watchdog.check()  # fires once per stall
+    assert not r.rt.loop.watchdog.check()  # fires once per stall
     r.tick()
-    assert r.rt.watchdog.trips == 1 and r.rt.mode == "walk"
-    assert not r.rt.trajectory.settled(r.time.now)  # back on the start-up ramp
+    assert r.rt.loop.watchdog.trips == 1 and r.rt.loop.mode == "walk"
+    assert not r.rt.loop.trajectory.settled(r.time.now)  # back on the start-up ramp
 
 
 def test_link_watchdog_stops_walking_without_requests(rig):
@@ -288,18 +342,18 @@ def test_link_watchdog_stops_walking_without_requests(rig):
         def to_dict(self):
             return {}
 
-    r.rt.link_stats = Stats()
+    r.rt.loop.link_stats = Stats()
     r.seconds(0.4)
     Stats.last_valid_request_s = r.time.now
     r.seconds(0.4)
-    assert r.rt.fault is None
+    assert r.rt.loop.fault is None
     r.seconds(0.3)
-    assert r.rt.fault.kind == "link_watchdog" and r.rt.mode == "stop"
+    assert r.rt.loop.fault.kind == "link_watchdog" and r.rt.loop.mode == "stop"
 
 
 def test_stand_holds_the_pose(rig):
     r = rig(initial_deg=100.0)
-    r.rt.setup("stand")
+    r.rt.loop.setup("stand")
     r.seconds(3.0)
     assert all(abs(a) < math.radians(3) for a in r.leg_angles())
 
@@ -345,7 +399,7 @@ def test_low_battery_from_the_power_sensor_stops_the_legs_and_energy_is_counted(
         sensor = open_power_sensor(f"ina226:unix:{path}@0x40")
         with PowerSampler(sensor, rate_hz=500.0) as sampler:
             r = rig()
-            r.rt.sampler = sampler
+            r.rt.loop.sampler = sampler
             _walk(r)
             r.seconds(0.3)
             time.sleep(0.2)
@@ -353,9 +407,9 @@ def test_low_battery_from_the_power_sensor_stops_the_legs_and_energy_is_counted(
             assert energy["energy_j"] > 0 and energy["voltage_v"] == pytest.approx(7.4, abs=0.01)
             source.volts = 6.1
             deadline = time.monotonic() + 5.0
-            while r.rt.fault is None and time.monotonic() < deadline:
+            while r.rt.loop.fault is None and time.monotonic() < deadline:
                 r.tick()
                 time.sleep(0.002)  # let the sampler (real time) see the new voltage
         sensor.close()
-    assert r.rt.fault.kind == "battery" and "power sensor" in r.rt.fault.detail
-    assert r.rt.mode == "stop"
+    assert r.rt.loop.fault.kind == "battery" and "power sensor" in r.rt.loop.fault.detail
+    assert r.rt.loop.mode == "stop"

@@ -9,7 +9,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from shared import xl320_units as units
-from shared.leg_control import DEFAULT_GAINS, LegState, leg_command, wrap_angle
+from shared.angles import wrap_angle
+from shared.leg_control import DEFAULT_GAINS, LegState, leg_command
 from shared.xl320_motor import XL320, drive_torque, supply_power, winding_current
 
 DEG = math.pi / 180

@@ -11,7 +11,7 @@ import pytest
 from offboard.sim import materials
 from offboard.sim.plant import PlantError, RobotPlant
 from offboard.sim.trial import sensor_readings
-from shared.gait_tick import GaitController
+from shared.controller import RobotController
 from shared.legs import LEGS
 from shared.schema import nominal_design
 from shared.xl320_motor import XL320, drive_torque, idle_power, supply_power
@@ -99,7 +99,8 @@ def test_a_hold_must_be_whole_physics_steps(plant, dt):
 def test_energy_of_5_ms_holds_matches_1_ms_sampling_within_one_percent():
     design = nominal_design()
     coarse, fine = RobotPlant(design, "flat"), RobotPlant(design, "flat")
-    controller = GaitController(design.gait)
+    controller = RobotController(design.gait)
+    controller.start_walking(0.0, sensor_readings(coarse.servo_angles_rad()))
     for k in range(400):  # 2 s of walking, the same commands to both
         ratios = controller.tick(k * 0.005, sensor_readings(coarse.servo_angles_rad()))
         coarse.advance(0.005, ratios)

@@ -15,6 +15,7 @@ from firmware_py.config import RobotConfig
 from firmware_py.xl320 import protocol as p
 from hil.bus_faults import parse_fault
 from hil.twin import LATE_S, TwinBus, TwinError, TwinWorld
+from hil.xl320_protocol import PacketParser
 from offboard.sim.trial import Walk
 from shared.legs import LEGS
 from shared.schema import nominal_design
@@ -40,7 +41,7 @@ class Clock:
 def send(bus, packet):
     out = []
     for tx in bus.receive(packet.encode()):
-        out += list(p.PacketParser().feed(tx.data))
+        out += list(PacketParser().feed(tx.data))
     return out
 
 
@@ -112,11 +113,13 @@ def test_present_position_is_the_simulated_angle_through_the_sensor_model(free_b
             assert abs((leg_angle - true_leg + math.pi) % (2 * math.pi) - math.pi) < RAD_PER_POSITION_UNIT
 
 
-def test_the_home_pose_puts_tripod_a_in_the_blind_arc_and_it_reads_blind(free_bus):
-    # The nominal gait's pose of time 0 has tripod A near the top, inside the XL-320's 60 deg blind arc.
+def test_the_settled_stand_pose_reads_every_leg_near_straight_down(free_bus):
+    # The trial and the twin start standing, every leg at the stand pose (0 = down), far from the
+    # sensor's blind arc over the top, so all six readings are valid and near the zero offset.
     raw = positions_raw(free_bus)
-    assert all(raw[i] in (0, 1023) for i in (1, 3, 5))
-    assert all(0 < raw[i] < 1023 for i in (2, 4, 6))
+    assert all(0 < raw[i] < 1023 for i in range(1, 7))
+    world = free_bus.twin
+    assert all(abs(a) < math.radians(10) for a in world.robot.leg_angles_rad())
 
 
 def test_torque_off_drives_nothing_and_draws_idle_current(free_bus, clock):

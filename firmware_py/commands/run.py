@@ -10,12 +10,15 @@ torque off, exit 0 (1 if the servos could not be reached to make them safe).
 from __future__ import annotations
 
 import argparse
+import logging
 import os
 import signal
 import sys
 from pathlib import Path
 
 from shared.cli import CliError, positive_float
+
+log = logging.getLogger(__name__)
 
 
 def default_state_dir() -> Path:
@@ -48,6 +51,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--start-mode", choices=("walk", "stand", "stop"), default=None,
                    help="mode at start (default: config's robot.start_mode, 'stand')")
     p.add_argument("--key", default=None, metavar="FILE", help="link key file (overrides the config's link.key_file)")
+    p.add_argument("--insecure", action="store_true",
+                   help="accept unauthenticated link requests (no key): anyone who can reach the link can push, walk "
+                        "and stop the robot (also [link] insecure = true)")
     p.add_argument("--link-baud", type=int, default=None, help="link serial baud rate (default: config, 115200)")
     p.set_defaults(func=run)
 
@@ -62,9 +68,6 @@ def run(args: argparse.Namespace) -> int:
     from shared.link.errors import KeyFileError, TransportError
     from shared.link.transport import open_transport
 
-    def log(line: str) -> None:
-        print(f"rhex-robot: {line}", file=sys.stderr, flush=True)
-
     # The loop thread waits for the GIL when it wakes while the link thread is busy (decoding and
     # checking a push); CPython's default switch interval of 5 ms is a whole tick at 200 Hz.
     sys.setswitchinterval(0.0005)
@@ -78,6 +81,11 @@ def run(args: argparse.Namespace) -> int:
         key = load_key(key_file) if key_file is not None else None
     except KeyFileError as exc:
         raise CliError(str(exc)) from exc
+    if key is not None and args.insecure:
+        raise CliError("--insecure contradicts the link key (from --key or [link] key_file): leave one out")
+    if key is None and not (args.insecure or config.insecure):
+        raise CliError("the link has no key: make one with 'rhex-robot keygen --out FILE' and name it in [link] "
+                       "key_file (or --key FILE), or accept unauthenticated requests with --insecure")
 
     shutdown_requested = []
     runtime_box: list[Runtime] = []
@@ -93,11 +101,11 @@ def run(args: argparse.Namespace) -> int:
     store = StateStore(args.state_dir or default_state_dir())
     design, warning = store.load_design()
     warnings = [warning] if warning else []
-    auth = RobotAuth(key, store)
+    auth = RobotAuth(key, store, insecure=key is None)
     if key is not None and store.counter_warning:
         warnings.append(store.counter_warning)
     for w in warnings:
-        log(f"WARNING: {w}")
+        log.warning("%s", w)
 
     # One retry of an idempotent exchange (a read) after a lost or damaged reply, within the tick.
     bus = ServoBus.open(args.bus, baud=config.bus_baud, retries=1)
@@ -113,21 +121,21 @@ def run(args: argparse.Namespace) -> int:
             max_amps = args.max_amps or config.max_amps or DEFAULT_MAX_AMPS
             sensor = open_power_sensor(args.power, shunt_ohm=shunt, max_amps=max_amps)
             sampler = PowerSampler(sensor, rate_hz=config.power_rate_hz).start()
-        runtime = Runtime(config, bus, design, store=store, sampler=sampler, warnings=warnings, log=log)
+        runtime = Runtime(config, bus, design, store=store, sampler=sampler, warnings=warnings)
         runtime_box.append(runtime)
         try:
             transport = open_transport(args.link, role="robot", baud=args.link_baud or config.link_baud,
                                        announce=lambda line: print(line, flush=True))
         except TransportError as exc:
             raise CliError(str(exc)) from exc
-        server = LinkServer(runtime, auth, transport, log=log)
-        runtime.link_stats = server.stats
+        server = LinkServer(runtime.service, auth, transport)
+        runtime.attach_link(server.stats, "hmac-sha256" if key else "none")
         server.start()
         source = "stored" if store.design_path.exists() and not warning else "nominal"
         g = design.gait
-        log(f"running {source} gait (period {g.period_s:g} s, duty {g.duty_factor:g}, slow arc "
-            f"{g.slow_start_deg:g}..{g.slow_end_deg:g} deg) at {config.rate_hz:g} Hz; link {transport.description}"
-            f"{' (authenticated)' if key else ''}; state in {store.directory}")
+        log.info("running %s gait (period %g s, duty %g, slow arc %g..%g deg) at %g Hz; link %s%s; state in %s",
+                 source, g.period_s, g.duty_factor, g.slow_start_deg, g.slow_end_deg, config.rate_hz,
+                 transport.description, " (authenticated)" if key else "", store.directory)
         if shutdown_requested:
             runtime.request_shutdown()
         safe = runtime.run(args.start_mode)
@@ -140,12 +148,12 @@ def run(args: argparse.Namespace) -> int:
             try:
                 sampler.stop()
             except Exception as exc:  # noqa: BLE001 - shutting down: report and go on
-                log(f"power sampler did not stop cleanly: {exc}")
+                log.warning("power sampler did not stop cleanly: %s", exc)
         if sensor is not None:
             sensor.close()
         bus.close()
     if not safe:
-        log("ERROR: could not confirm zero speeds and torque off on every servo")
+        log.error("could not confirm zero speeds and torque off on every servo")
         return 1
-    log("stopped: speeds zero, torque off")
+    log.info("stopped: speeds zero, torque off")
     return 0

@@ -1,4 +1,10 @@
-"""Safety pieces of the runtime: latched faults, the battery check, and the stall watchdog.
+"""Safety pieces of the runtime: latched faults, the battery check, leg stall detection, the loop watchdog.
+
+Leg stall (``LegStallDetector``): a leg commanded to turn that does not (a jammed shaft, a leg
+caught in the terrain) draws stall current, and the XL-320's own overload shutdown trips only
+after about a second of it. The loop checks each leg every tick: a leg whose commands over the
+last window asked for some degrees of motion while its reading moved by a small fraction of that
+is stalled, and the loop stops the legs (a ``stall`` fault).
 
 Stall watchdog (what was chosen and why): a daemon thread checks every quarter of the allowed
 stall that the loop has ticked recently. If the loop has not ticked for ``stall_periods`` periods
@@ -14,12 +20,19 @@ path takes over.
 
 from __future__ import annotations
 
-import sys
+import logging
+import math
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
+
+from shared.angles import wrap_angle
+from shared.xl320_units import DEAD_ZONE_HALF_WIDTH_RAD
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -76,12 +89,11 @@ class BatteryMonitor:
 class StallWatchdog:
     """Calls ``stop_legs`` once if ``kick`` has not been called for ``limit_s`` while armed."""
 
-    def __init__(self, limit_s: float, stop_legs: Callable[[], None], clock: Callable[[], float] = time.monotonic,
-                 log: Callable[[str], None] | None = None) -> None:
+    def __init__(self, limit_s: float, stop_legs: Callable[[], None],
+                 clock: Callable[[], float] = time.monotonic) -> None:
         self.limit_s = limit_s
         self.stop_legs = stop_legs
         self.clock = clock
-        self.log = log or (lambda line: print(line, file=sys.stderr, flush=True))
         self.trips = 0
         self._last_kick = clock()
         self._armed = False
@@ -115,9 +127,9 @@ class StallWatchdog:
         self.trips += 1
         try:
             self.stop_legs()
-            self.log(f"watchdog: control loop stalled for {stalled * 1000:.0f} ms; all speeds set to zero")
+            log.warning("watchdog: control loop stalled for %.0f ms; all speeds set to zero", stalled * 1000)
         except Exception as exc:  # noqa: BLE001 - the watchdog must survive a broken bus
-            self.log(f"watchdog: control loop stalled and zero speeds could not be written: {exc}")
+            log.error("watchdog: control loop stalled and zero speeds could not be written: %s", exc)
         return True
 
     def start(self) -> None:
@@ -133,3 +145,58 @@ class StallWatchdog:
         interval = max(0.001, self.limit_s / 4.0)
         while not self._stop.wait(interval):
             self.check()
+
+
+class LegStallDetector:
+    """Per leg: commanded motion without measured motion over a window of ticks (see the module docstring).
+
+    Over the last ``window_ticks`` ticks, the motion the commands asked for (output ratio x
+    ``full_speed_rad_s`` x tick) is summed; a leg is stalled when that is at least
+    ``min_commanded_rad`` while its reading moved by at most ``max_motion_rad`` (about one and a
+    half steps of the 0.29 deg sensor). Measured on the digital twin walking the nominal gait, a
+    working leg asked for 5 deg or more in 50 ms moved at least 0.59 deg; a jammed one reads the
+    same value throughout. Inside its blind arc a leg cannot be seen to stop, so there the check is
+    the time blind: a leg whose commands since it went blind would have carried it across the arc
+    ``blind_factor`` times over is stalled (a slow motor on a sagging battery crosses it on 1.4 times
+    its commanded motion; a jammed leg is caught after about 0.5 s at the fast-phase speed).
+    """
+
+    def __init__(self, legs: int, window_ticks: int, full_speed_rad_s: float, tick_s: float,
+                 min_commanded_rad: float = math.radians(5.0), max_motion_rad: float = math.radians(0.45),
+                 blind_arc_rad: float = DEAD_ZONE_HALF_WIDTH_RAD * 2.0, blind_factor: float = 2.5) -> None:
+        if window_ticks < 1:
+            raise ValueError(f"window_ticks must be at least 1, got {window_ticks}")
+        self.window_ticks = window_ticks
+        self.rad_per_ratio = full_speed_rad_s * tick_s
+        self.min_commanded_rad = min_commanded_rad
+        self.max_motion_rad = max_motion_rad
+        self.blind_limit_rad = blind_arc_rad * blind_factor
+        self._history: list[deque[tuple[float, float]]] = [deque(maxlen=window_ticks + 1) for _ in range(legs)]
+        self._blind_asked = [0.0] * legs
+
+    def reset(self) -> None:
+        for history in self._history:
+            history.clear()
+        self._blind_asked = [0.0] * len(self._blind_asked)
+
+    def update(self, commanded: list[float], readings: list[float | None]) -> list[int]:
+        """Feed the ratios written last tick and the readings taken since; returns stalled leg indices."""
+        stalled = []
+        for i, (ratio, reading) in enumerate(zip(commanded, readings)):
+            history = self._history[i]
+            if reading is None:
+                history.clear()
+                self._blind_asked[i] += abs(ratio) * self.rad_per_ratio
+                if self._blind_asked[i] >= self.blind_limit_rad:
+                    stalled.append(i)
+                continue
+            self._blind_asked[i] = 0.0
+            history.append((abs(ratio) * self.rad_per_ratio, reading))
+            if len(history) <= self.window_ticks:
+                continue
+            asked = sum(motion for motion, _ in history) - history[0][0]
+            if asked < self.min_commanded_rad:
+                continue
+            if abs(wrap_angle(reading - history[0][1])) <= self.max_motion_rad:
+                stalled.append(i)
+        return stalled

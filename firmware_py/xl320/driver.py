@@ -77,6 +77,17 @@ class ServoHealth:
     def hardware_errors(self) -> list[str]:
         return ct.hardware_error_names(self.hardware_error_status)
 
+    @property
+    def hardware_error(self) -> bool:
+        return bool(self.hardware_error_status) or self.alert
+
+    def to_dict(self) -> dict[str, object]:
+        """Plain JSON values, SI units in the names (for status)."""
+        return {"servo_id": self.servo_id, "voltage_v": round(self.voltage_v, 4),
+                "temperature_c": round(self.temperature_c, 4), "load_ratio": round(self.load_ratio, 4),
+                "hardware_error_status": self.hardware_error_status, "alert": self.alert, "moving": self.moving,
+                "hardware_error": self.hardware_error, "hardware_errors": self.hardware_errors}
+
 
 class ServoBus:
     """An open XL-320 bus. Use ``ServoBus.open(url)``, as a context manager or with ``close()``."""

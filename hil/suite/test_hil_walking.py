@@ -18,7 +18,7 @@ import pytest
 
 from hil.suite.legs import CONFIG, tracking_errors_deg
 from shared.buehler import clock_for
-from shared.leg_control import wrap_angle
+from shared.angles import wrap_angle
 from shared.legs import PHASE_OFFSETS
 from shared.schema import Gait
 

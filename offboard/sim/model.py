@@ -4,8 +4,8 @@
 from collision geoms (group 3), a body of the MiniRHex's size and mass, six hips where the robot
 has them, each wheg a chain of capsule links on spring-damper hinges (``offboard.sim.wheg``), and
 one XL-320 per hip in its own ``<actuator>`` block. The scene (``scene_xml`` / ``write_scene``) adds
-the terrain, lights and a ``home`` keyframe: the robot standing on the terrain, legs at the gait's
-pose of clock time 0.
+the terrain, lights and a ``home`` keyframe: the robot standing on the terrain, every leg at the
+controller's stand pose (``shared.controller``), where a trial's settle holds it.
 
 Frames. Every hip hinge turns about the body's +y axis, so its joint angle is the leg-frame angle
 (0 = the hip-tip chord straight down, + = forward rotation). The XL-320 sits in the servo frame:
@@ -29,8 +29,8 @@ import numpy as np
 
 from offboard.sim import materials, terrains
 from offboard.sim.wheg import WhegBeam, armatures, beam_for, damping_coefficients, joint_stiffnesses, vertices
-from shared.buehler import clock_for
-from shared.leg_control import wrap_angle
+from shared.angles import wrap_angle
+from shared.controller import DEFAULT_SETTINGS
 from shared.legs import LEGS
 from shared.schema import Design, Morphology, nominal_morphology
 from shared.xl320_motor import MotorSpec
@@ -272,9 +272,9 @@ def _robot_xml(spec: RobotSpec, motor: MotorSpec, supply_v: float, fixed_base: b
 """
 
 
-def home_leg_angles(design: Design) -> list[float]:
-    """Leg-frame angles (rad, in [-pi, pi)) of the gait at clock time 0, leg order 1..6."""
-    return [wrap_angle(angle) for angle, _ in clock_for(design.gait).targets(0.0)]
+def home_leg_angles() -> list[float]:
+    """Leg-frame angles (rad) of the home keyframe, leg order 1..6: the controller's stand pose."""
+    return [wrap_angle(DEFAULT_SETTINGS.stand_pose_rad)] * len(LEGS)
 
 
 def standing_height_m(spec: RobotSpec, leg_angles: list[float]) -> float:
@@ -297,7 +297,7 @@ def _quat_of(rotation: np.ndarray) -> tuple[float, float, float, float]:
 
 
 def home_qpos(design: Design, scene: terrains.TerrainScene, spec: RobotSpec) -> list[float]:
-    angles = home_leg_angles(design)
+    angles = home_leg_angles()
     height = standing_height_m(spec, angles) + SPAWN_CLEARANCE_M
     rot = np.asarray(scene.surface_rotation, dtype=float)
     pos = np.asarray(scene.surface_origin, dtype=float) + rot @ np.array([0.0, 0.0, height])

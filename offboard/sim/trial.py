@@ -20,9 +20,9 @@ from typing import Any
 
 from offboard.sim import materials, names, scoring, terrains
 from offboard.sim.plant import PlantError, RobotPlant, SimulationError
-from shared.gait_tick import GaitController, default_mounts
-from shared.leg_control import DEFAULT_GAINS, Gains
-from shared.schema import Design, design_from_dict
+from shared.controller import DEFAULT_SETTINGS, ControllerSettings, RobotController
+from shared.mounts import default_mounts
+from shared.schema import Design, Gait, design_from_dict
 from shared.xl320_units import sensed_servo_angle
 
 TERRAINS = names.TERRAINS
@@ -31,7 +31,7 @@ SETTLE_S = 0.5
 MAX_DURATION_S = 600.0
 
 __all__ = ["TERRAINS", "POWER_MODELS", "TrialError", "SimulationError", "Walk", "evaluate", "run_trial", "sensor_readings",
-           "hold_start_pose"]
+           "stand_to_settle"]
 
 
 class TrialError(ValueError):
@@ -59,37 +59,38 @@ def _check(design: Any, terrain: str, duration_s: float, power_model: str) -> De
     return design
 
 
-def hold_start_pose(plant: RobotPlant, controller: GaitController, settle_s: float = SETTLE_S) -> None:
-    """Hold the gait's pose of time 0 with the stand gain for ``settle_s``, so that the robot comes
-    to rest on its whegs: the start of every trial, and of the digital twin (``hil.twin``)."""
+def stand_to_settle(plant: RobotPlant, controller: RobotController, settle_s: float = SETTLE_S) -> None:
+    """Stand (the controller's stand mode) for ``settle_s``, so that the robot comes to rest on its
+    whegs: the start of every trial, and of the digital twin (``hil.twin``)."""
     tick_s = controller.tick_s
-    for _ in range(int(round(settle_s / tick_s))):
-        plant.advance(tick_s, controller.hold(sensor_readings(plant.servo_angles_rad())))
+    controller.stand()
+    for k in range(int(round(settle_s / tick_s))):
+        plant.advance(tick_s, controller.tick(k * tick_s, sensor_readings(plant.servo_angles_rad())))
 
 
 class Walk:
     """The trial's loop one tick at a time (for viewers and renderers): ``settle()`` then ``tick()``."""
 
-    def __init__(self, design: Design, terrain: str = "flat", seed: int = 0, gains: Gains = DEFAULT_GAINS,
-                 n_links: int = materials.LINKS_PER_WHEG) -> None:
+    def __init__(self, design: Design, terrain: str = "flat", seed: int = 0,
+                 settings: ControllerSettings = DEFAULT_SETTINGS, n_links: int = materials.LINKS_PER_WHEG) -> None:
         self.plant = RobotPlant(design, terrain, seed, n_links=n_links)
-        self.controller = GaitController(design.gait, default_mounts(self.plant.zero_offsets_rad), gains)
+        self.controller = RobotController(design.gait, default_mounts(self.plant.zero_offsets_rad), settings)
         self.tick_s = self.controller.tick_s
         self.t_s = 0.0
         self._k = 0
 
     def settle(self, settle_s: float = SETTLE_S) -> None:
-        """Hold the start pose (stand gain) for ``settle_s``, then start scoring from there."""
-        plant, controller = self.plant, self.controller
-        hold_start_pose(plant, controller, settle_s)
-        # Walking starts with fresh leg states, as the runtime's walk entry does. A leg held in the
-        # blind arc ends the hold crossing it open loop, and carrying that into the walk sent the
-        # legs the wrong way first: a stumble (31 deg tilt, 8 % of a 10 s trial's energy on the
-        # nominal robot) that the robot never takes (measured through the twin: docs/twin.md).
-        controller.reset()
+        """Stand for ``settle_s``, start scoring, and start walking from there (clock time 0)."""
+        plant = self.plant
+        stand_to_settle(plant, self.controller, settle_s)
         plant.start_scoring()
         self._k = 0
         self.t_s = 0.0
+        self.controller.start_walking(0.0, sensor_readings(plant.servo_angles_rad()))
+
+    def request_gait(self, gait: Gait) -> float | None:
+        """Switch to ``gait`` at the next cycle boundary, as the robot does; returns that clock time."""
+        return self.controller.request_gait(gait, self.t_s)
 
     def tick(self) -> float:
         """One control tick of walking; returns the clock time reached."""
@@ -105,13 +106,13 @@ class Walk:
 
 
 def run_trial(design: Design, terrain: str = "flat", duration_s: float = 10.0, seed: int = 0,
-              power_model: str = "electrical", gains: Gains = DEFAULT_GAINS,
+              power_model: str = "electrical", settings: ControllerSettings = DEFAULT_SETTINGS,
               on_tick: Callable[[RobotPlant, float], None] | None = None,
               settle_s: float = SETTLE_S, n_links: int = materials.LINKS_PER_WHEG) -> tuple[dict, RobotPlant]:
     """Run one trial; returns (metrics, the plant at the end). ``on_tick(plant, t_s)`` is called
     after every control tick of the walk (``t_s`` = clock time), e.g. to grab video frames."""
     design = _check(design, terrain, duration_s, power_model)
-    walk = Walk(design, terrain, seed, gains, n_links)
+    walk = Walk(design, terrain, seed, settings, n_links)
     walk.settle(settle_s)
     for _ in range(max(1, int(round(duration_s / walk.tick_s)))):
         t_s = walk.tick()

@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from firmware_py.runtime.trajectory import Trajectory
+from shared.trajectory import Trajectory
 from shared.buehler import clock_for
 from shared.legs import PHASE_OFFSETS
 from shared.schema import Gait

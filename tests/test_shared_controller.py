@@ -1,4 +1,5 @@
-"""shared.gait_tick: the runtime's control tick in the servo frame, as the trial and the robot run it."""
+"""shared.controller: the robot's controller (modes, start-up, gait switch, the servo-frame tick), as the
+runtime and the simulator's trial both run it."""
 
 from __future__ import annotations
 
@@ -6,11 +7,13 @@ import math
 
 import pytest
 
+from shared.angles import wrap_angle
 from shared.buehler import clock_for
-from shared.gait_tick import DEFAULT_MOUNTS, GaitController, LegMount, default_mounts, servo_commands
+from shared.controller import ControllerSettings, Mode, RobotController, servo_commands
 from shared.leg_control import DEFAULT_GAINS, LegState, leg_command
 from shared.legs import LEGS
-from shared.schema import nominal_gait
+from shared.mounts import DEFAULT_MOUNTS, LegMount, default_mounts
+from shared.schema import Gait, nominal_gait
 from shared.xl320_units import DEFAULT_ZERO_OFFSET_RAD, leg_to_servo_angle
 
 
@@ -47,14 +50,72 @@ def test_zero_offsets_shift_the_servo_frame_only():
         assert r == pytest.approx(m.mirror_sign * rate / DEFAULT_GAINS.full_speed_rad_s)
 
 
-def test_controller_hold_uses_the_stand_gain_and_no_feed_forward():
-    c = GaitController(nominal_gait())
-    targets = c.clock.targets(0.0)
-    readings = [leg_to_servo_angle(t + 0.1, leg.mirror_sign, DEFAULT_ZERO_OFFSET_RAD) for (t, _), leg in zip(targets, LEGS)]
-    ratios = c.hold(readings)
+def _servo_readings(leg_angles_rad, mounts=DEFAULT_MOUNTS):
+    return [leg_to_servo_angle(a, m.mirror_sign, m.zero_offset_rad) for a, m in zip(leg_angles_rad, mounts)]
+
+
+def test_stand_holds_the_stand_pose_with_the_stand_gain_and_no_feed_forward():
+    c = RobotController(nominal_gait(), settings=ControllerSettings(stand_pose_rad=0.2))
+    c.stand()
+    ratios = c.tick(0.0, _servo_readings([0.3] * 6))
     for r, leg in zip(ratios, LEGS):
         assert r == pytest.approx(leg.mirror_sign * DEFAULT_GAINS.kp_stand_per_s * -0.1 / DEFAULT_GAINS.full_speed_rad_s)
-    assert c.tick_s == pytest.approx(0.005)
+    assert c.tick_s == pytest.approx(0.005) and c.mode is Mode.STAND
+
+
+def test_stop_outputs_zero_whatever_the_legs_read():
+    c = RobotController(nominal_gait())
+    assert c.mode is Mode.STOP
+    assert c.tick(1.0, _servo_readings([1.0] * 6)) == [0.0] * 6
+
+
+def test_walking_starts_where_the_legs_are_and_ramps_onto_the_clock():
+    c = RobotController(nominal_gait())
+    legs = [0.1, -0.4, 0.7, 0.0, 0.2, -0.9]
+    c.start_walking(5.0, _servo_readings(legs))
+    assert c.mode is Mode.WALK
+    targets = c.trajectory.targets(5.0)
+    # at the start the target is where each leg is: no leg is yanked
+    for (angle, _), leg in zip(targets, legs):
+        assert wrap_angle(angle - leg) == pytest.approx(0.0, abs=1e-9)
+    ramp = c.settings.start_ramp_s
+    assert not c.trajectory.settled(5.0 + 0.5 * ramp) and c.trajectory.settled(5.0 + ramp)
+
+
+def test_a_blind_leg_starts_from_the_middle_of_its_blind_arc():
+    c = RobotController(nominal_gait())
+    readings = _servo_readings([0.0] * 6)
+    readings[2] = None
+    c.start_walking(0.0, readings)
+    angle, _ = c.trajectory.targets(0.0)[2]
+    assert wrap_angle(angle - DEFAULT_MOUNTS[2].dead_zone_centre_leg_rad) == pytest.approx(0.0, abs=1e-9)
+
+
+def test_a_gait_requested_while_walking_switches_at_the_next_cycle_boundary():
+    c = RobotController(nominal_gait())
+    c.start_walking(0.0, _servo_readings([0.0] * 6))
+    fast = Gait(1.0, 0.5, -10.0, 50.0)
+    when = c.request_gait(fast, 0.7)
+    assert c.gait == nominal_gait() and c.trajectory.pending == fast
+    boundary = math.floor(c.trajectory.phase(0.7)) + 1.0
+    assert when > 0.7 and c.trajectory.phase(when) == pytest.approx(boundary)
+    c.tick(when + 1e-6, _servo_readings([0.0] * 6))
+    assert c.gait == fast and c.trajectory.switches[-1].phase == pytest.approx(round(c.trajectory.switches[-1].phase))
+
+
+def test_a_gait_requested_while_not_walking_takes_effect_at_once():
+    c = RobotController(nominal_gait())
+    fast = Gait(1.0, 0.5, -10.0, 50.0)
+    assert c.request_gait(fast, 0.0) is None and c.gait == fast
+
+
+def test_every_mode_starts_with_fresh_leg_states():
+    c = RobotController(nominal_gait())
+    c.start_walking(0.0, [None] * 6)
+    c.tick(0.0, [None] * 6)
+    assert any(s.recovering for s in c.states)
+    c.stand()
+    assert all(s == LegState() for s in c.states)
 
 
 def test_bad_mounts_and_lengths_are_refused():

@@ -23,8 +23,8 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+from shared.angles import wrap_angle
 from shared.buehler import BuehlerClock, clock_for
-from shared.leg_control import wrap_angle
 from shared.legs import PHASE_OFFSETS
 from shared.schema import Gait
 
@@ -146,12 +146,11 @@ class Trajectory:
         """(angle rad, rate rad/s) per leg, leg order 1..6, leg frame, unwrapped."""
         self._switch_if_due(t_s)
         clock = self.clock
-        base = self._p_anchor + (t_s - self._t_anchor) / clock.period_s
+        on_clock = clock.targets_at_phase(self._p_anchor + (t_s - self._t_anchor) / clock.period_s)
         remaining, ds_dt = _blend(t_s, self._blend_start, self._blend_s)
         if remaining == 0.0:
-            return [(clock.angle(base + off), clock.rate(base + off)) for off in PHASE_OFFSETS]
-        return [(clock.angle(base + off) + o * remaining, clock.rate(base + off) - o * ds_dt)
-                for off, o in zip(PHASE_OFFSETS, self._offsets)]
+            return on_clock
+        return [(angle + o * remaining, rate - o * ds_dt) for (angle, rate), o in zip(on_clock, self._offsets)]
 
     def settled(self, t_s: float) -> bool:
         """Whether no start-up ramp or switch blend is in progress at ``t_s``."""

@@ -1,0 +1,182 @@
+"""The robot's answers to the link: each request type's handler, and the status report.
+
+``RobotService.handle`` runs on the link thread (``firmware_py.link.server`` calls it with
+requests that passed framing, authentication and parsing). Validation and storing happen here;
+whatever changes what the legs do is posted to the control loop (``ControlLoop.commands``) and
+answered once the loop has done it, so the loop never waits for the link. A request either takes
+effect and is acked, or is refused and has no effect: a push whose hand-over to the loop times out
+is withdrawn (it never runs), and one whose design cannot be stored is undone before the refusal.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Callable
+from typing import Any
+
+from firmware_py.config import RobotConfig
+from firmware_py.errors import BusError, RobotError
+from firmware_py.runtime.acceptance import accept_design
+from firmware_py.runtime.commands import CommandTimeout
+from firmware_py.runtime.loop import ControlLoop
+from shared.controller import Mode
+from shared.link import messages
+from shared.link.messages import Refusal, Request
+from shared.schema import Design
+from shared.version import VERSION
+
+log = logging.getLogger(__name__)
+
+#: How long a request waits for the loop to take it.
+COMMAND_TIMEOUT_S = 2.0
+#: Clearing a servo fault reboots servos (up to a second each).
+RECOVERY_TIMEOUT_S = 10.0
+
+
+class RobotService:
+    """Link requests in, ack bodies out (or ``Refusal``); see the module docstring."""
+
+    def __init__(self, loop: ControlLoop, config: RobotConfig, *, store: Any = None,
+                 warnings: list[str] | None = None) -> None:
+        self.loop = loop
+        self.config = config
+        self.store = store
+        self.warnings = list(warnings or [])
+        #: The link server's stats, for status; None without a link.
+        self.link_stats: Any = None
+        #: What status says about the link's authentication (set by whoever opens the link).
+        self.link_auth: str | None = None
+        self._handlers: dict[str, Callable[[Request], dict[str, Any]]] = {
+            "ping": self._ping,
+            "status": lambda request: self.status(),
+            "push": self._push,
+            "mode": self._mode,
+            "trial_start": self._trial_start,
+            "trial_stop": self._trial_stop,
+        }
+
+    def handle(self, request: Request) -> dict[str, Any]:
+        handler = self._handlers.get(request.type)
+        if handler is None:
+            raise Refusal(messages.UNKNOWN_TYPE, f"request type {request.type!r}")
+        return handler(request)
+
+    # ------------------------------------------------------------------ handlers
+
+    def _ping(self, request: Request) -> dict[str, Any]:
+        loop = self.loop
+        return {"robot": self.config.name, "mode": str(loop.mode), "uptime_s": round(loop.clock() - loop.started_s, 3),
+                "version": VERSION}
+
+    def _mode(self, request: Request) -> dict[str, Any]:
+        mode = Mode(request.body["mode"])
+        return self._post("mode", lambda t: self.loop.set_mode(t, mode), RECOVERY_TIMEOUT_S)
+
+    def _trial_start(self, request: Request) -> dict[str, Any]:
+        self._require_sampler()
+        walk = bool(request.body.get("walk", True))
+        return self._post("trial_start", lambda t: self.loop.start_trial(t, walk))
+
+    def _trial_stop(self, request: Request) -> dict[str, Any]:
+        self._require_sampler()
+        return self._post("trial_stop", self.loop.stop_trial)
+
+    def _require_sampler(self) -> None:
+        if self.loop.sampler is None:
+            raise Refusal(messages.NO_POWER_SENSOR, "this runtime has no power sensor (start it with --power SPEC)")
+
+    def _push(self, request: Request) -> dict[str, Any]:
+        force = bool(request.body.get("force", False))
+        design = accept_design(request.body["design"], self.config.whegs, self.config.wheg_tolerance_mm, force)
+        previous = self.loop.design
+        result = self._post("gait", lambda t: self.loop.apply_gait(t, design))
+        if self.store is not None:
+            try:
+                self.store.save_design(design)
+            except (OSError, RobotError) as exc:
+                self._undo_push(previous)
+                raise Refusal(messages.INTERNAL, f"the design could not be stored, so it was not applied: {exc}") \
+                    from exc
+        result.update({"accepted": True, "stored": self.store is not None, "design": design.to_dict(),
+                       "running_gait": self.loop.controller.gait.to_dict(), "mode": str(self.loop.mode)})
+        if force and design.morphology is not None:
+            result["forced"] = True
+        return result
+
+    def _undo_push(self, previous: Design) -> None:
+        try:
+            self._post("gait", lambda t: self.loop.apply_gait(t, previous))
+        except Refusal as exc:
+            log.error("a push that could not be stored could not be undone either: %s", exc.detail)
+
+    def _post(self, name: str, fn: Callable[[float], dict[str, Any]],
+              timeout_s: float = COMMAND_TIMEOUT_S) -> dict[str, Any]:
+        if self.loop.shutting_down:
+            raise Refusal(messages.INTERNAL, "the runtime is shutting down")
+        try:
+            return self.loop.commands.post(fn, timeout_s)
+        except CommandTimeout as exc:
+            raise Refusal(messages.INTERNAL, f"the control loop did not take the {name} request within "
+                          f"{timeout_s:g} s; it was not applied") from exc
+        except (BusError, RobotError) as exc:
+            raise Refusal(messages.FAULT, f"{name} failed on the servo bus: {exc}") from exc
+
+    # ------------------------------------------------------------------ status (any thread)
+
+    def status(self) -> dict[str, Any]:
+        loop = self.loop
+        now = loop.clock()
+        traj = loop.controller.trajectory
+        pending = traj.pending
+        switch_at = traj.boundary_time()
+        walking = loop.mode is Mode.WALK
+        legs = []
+        for leg, angle in zip(self.config.legs, loop.controller.leg_angles(list(loop.readings))):
+            legs.append({"leg": leg.number, "name": leg.name, "servo_id": leg.servo_id,
+                         "angle_deg": None if angle is None else round(math.degrees(angle), 2)})
+        return {
+            "robot": self.config.name,
+            "version": VERSION,
+            "uptime_s": round(now - loop.started_s, 3),
+            # The runtime's clock (time.monotonic: comparable across processes on this computer).
+            "clock_s": now,
+            "mode": str(loop.mode),
+            "torque_on": loop.torque_on,
+            "gait": traj.gait.to_dict(),
+            "pending_gait": pending.to_dict() if pending is not None else None,
+            "switch_in_s": round(switch_at - now, 4) if switch_at is not None else None,
+            "phase": traj.phase(now) if walking else None,
+            "last_switch": ({"clock_s": traj.switches[-1].t_s, "phase": traj.switches[-1].phase,
+                             "gait": traj.switches[-1].gait.to_dict()} if traj.switches else None),
+            "design": loop.design.to_dict(),
+            "installed_whegs": self.config.whegs.to_dict(),
+            "loop": loop.loop_stats(),
+            "fault": loop.fault.to_dict() if loop.fault is not None else None,
+            "faults": [f.to_dict() for f in loop.fault_history],
+            "battery": loop.battery.to_dict(),
+            "energy": self._energy_status(),
+            "servos": {str(k): v.to_dict() for k, v in sorted(loop.servo_health.items())},
+            "legs": legs,
+            "link": self.link_stats.to_dict() if self.link_stats is not None else None,
+            "link_auth": self.link_auth,
+            "warnings": list(self.warnings),
+        }
+
+    def _energy_status(self) -> dict[str, Any] | None:
+        sampler = self.loop.sampler
+        if sampler is None:
+            return None
+        totals = sampler.totals()
+        out = {"energy_j": round(totals.energy_j, 6), "duration_s": round(totals.duration_s, 3),
+               "mean_power_w": round(totals.mean_power_w, 6), "rate_hz": round(totals.rate_hz, 1),
+               "missed": totals.missed, "lost_samples": totals.lost_samples,
+               "trial_running": sampler.trial_running}
+        failure = getattr(sampler, "failure", None)
+        if failure is not None:
+            out["sampler_failure"] = f"{type(failure).__name__}: {failure}"
+        latest = sampler.latest_reading
+        if latest is not None:
+            out.update(voltage_v=round(latest.voltage_v, 4), current_a=round(latest.current_a, 4),
+                       power_w=round(latest.power_w, 4))
+        return out
