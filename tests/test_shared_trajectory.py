@@ -6,10 +6,10 @@ import math
 
 import pytest
 
-from shared.trajectory import Trajectory
 from shared.buehler import clock_for
 from shared.legs import PHASE_OFFSETS
 from shared.schema import Gait
+from shared.trajectory import Trajectory
 
 NOMINAL = Gait(2.0, 0.42, 0.0, 40.0)
 FAST = Gait(0.72, 0.5, -30.0, 50.0)
