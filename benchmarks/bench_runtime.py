@@ -162,7 +162,8 @@ def main() -> int:
     bus, bus_path = _start([sys.executable, "-m", "hil.cli", "bus", "--pty", "--realtime", "--telemetry",
                             str(telemetry)], "BUS", log)
     robot, link = _start([sys.executable, "-m", "firmware_py.cli", "run", "--bus", bus_path, "--link", "pty",
-                          "--start-mode", "walk", "--rate", str(args.rate), "--state-dir", str(work / "state")],
+                          "--start-mode", "walk", "--rate", str(args.rate), "--state-dir", str(work / "state"),
+                          "--insecure"],
                          "LINK", log)
     relay = None
     try:

@@ -19,8 +19,8 @@ from pathlib import Path
 from typing import Any
 
 from firmware_py.errors import ConfigError
-from shared.json_limits import is_finite_number
 from shared.controller import ControllerSettings
+from shared.json_limits import is_finite_number
 from shared.leg_control import Gains
 from shared.legs import LEGS
 from shared.schema import MORPHOLOGY_PARAMETERS, Morphology, nominal_morphology

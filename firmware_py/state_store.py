@@ -1,4 +1,4 @@
-"""The robot's persistent state: the last accepted design and the link's replay counter, stored atomically.
+"""The robot's persistent state: the last accepted design and the link's replay counter mark, stored atomically.
 
 Every write goes to a temporary file in the same directory, is flushed and fsynced, renamed over the
 old file (atomic on POSIX), and the directory is fsynced so the rename itself survives a power
@@ -8,6 +8,11 @@ cut. A reader therefore sees either the old file or the new one, never a mixture
 "design": {...}}``; the digest covers the design's canonical JSON, so a file damaged in a way that
 still parses is caught too. A missing store means nominal; a damaged one also means nominal, with a
 warning, and the damaged file is kept beside it (``design.json.damaged``) rather than overwritten.
+
+``link_counter.json`` holds ``{"reserved": N}``: every link counter the robot accepted is at or
+below N (``shared.link.auth.RobotAuth`` writes a new mark only when a counter passes the old one;
+a file from before the marks, ``{"highest": N}``, reads the same). Both files are read through
+``shared.json_limits``, so a damaged file nested or numbered beyond the limits is damage, not a crash.
 """
 
 from __future__ import annotations
@@ -20,7 +25,8 @@ from pathlib import Path
 from typing import Any
 
 from firmware_py.errors import RobotError
-from shared import durable
+from shared import durable, json_limits
+from shared.link.auth import MAX_COUNTER
 from shared.schema import Design, DesignError, design_from_dict, nominal_design
 
 STORE_ID = "rhex-state/1"
@@ -95,9 +101,9 @@ class StateStore:
     @staticmethod
     def _parse(raw: bytes) -> Design:
         try:
-            record = json.loads(raw.decode("utf-8"))
-        except (UnicodeDecodeError, ValueError) as exc:
-            raise ValueError(f"not JSON: {exc}") from exc
+            record = json_limits.loads(raw)
+        except json_limits.JsonLimitError as exc:
+            raise ValueError(f"not JSON within limits: {exc}") from exc
         if not isinstance(record, dict) or record.get("store") != STORE_ID:
             raise ValueError(f"not a {STORE_ID} record")
         obj = record.get("design")
@@ -118,18 +124,19 @@ class StateStore:
 
     def load_counter(self) -> int:
         try:
-            record = json.loads(self.counter_path.read_text(encoding="utf-8"))
+            record = json_limits.loads(self.counter_path.read_bytes())
         except FileNotFoundError:
             return 0
-        except (OSError, UnicodeDecodeError, ValueError) as exc:
+        except (OSError, ValueError) as exc:
             self.counter_warning = (f"link counter {self.counter_path} damaged ({exc}); starting from 0, so "
                                     "frames recorded before now could be replayed until a new one is accepted")
             return 0
-        value = record.get("highest") if isinstance(record, dict) else None
-        if not isinstance(value, int) or isinstance(value, bool) or value < 0:
-            self.counter_warning = f"link counter {self.counter_path} damaged (no valid 'highest'); starting from 0"
+        value = record.get("reserved", record.get("highest")) if isinstance(record, dict) else None
+        if not isinstance(value, int) or isinstance(value, bool) or not 0 <= value <= MAX_COUNTER:
+            self.counter_warning = f"link counter {self.counter_path} damaged (no valid 'reserved'); starting from 0"
             return 0
         return value
 
     def save_counter(self, counter: int) -> None:
-        atomic_write(self.counter_path, (json.dumps({"highest": counter}) + "\n").encode("utf-8"))
+        """Store the reserved mark (``shared.link.auth.CounterStore``)."""
+        atomic_write(self.counter_path, (json.dumps({"reserved": counter}) + "\n").encode("utf-8"))

@@ -220,8 +220,8 @@ def start_robot(hw: SimulatedHardware, state_dir: Path, *, start_mode: str = "wa
                      "--start-mode", start_mode)
     if hw.power_spec:
         cmd += ["--power", hw.power_spec]
-    if key is not None:
-        cmd += ["--key", str(key)]
+    # The runtime refuses an unkeyed link unless told: a rig without a key says so.
+    cmd += ["--key", str(key)] if key is not None else ["--insecure"]
     if config is not None:
         cmd += ["--config", str(config)]
     cmd += list(extra)

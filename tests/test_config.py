@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
+from pathlib import Path
 
 import pytest
 
@@ -11,9 +12,11 @@ from firmware_py.config import RobotConfig, load_config, parse_config
 from firmware_py.errors import ConfigError
 
 
-def test_shipped_example_parses_to_the_defaults():
+def test_shipped_example_parses_to_the_defaults_with_a_key_file_beside_it():
     config = load_config("examples/robot.toml")
-    assert replace(config, source=None) == RobotConfig()
+    assert config.key_file == Path("examples/robot.toml").resolve().parent / "link.key"
+    assert not config.insecure
+    assert replace(config, source=None, key_file=None) == RobotConfig()
 
 
 def test_legs_take_servo_ids_and_zero_offsets():
@@ -74,3 +77,38 @@ def test_installed_whegs_are_bounded_like_the_design():
         parse_config("[whegs]\nfront_wheg_length_mm = 500\n")
     config = parse_config("[whegs]\nfront_wheg_length_mm = 70\ntolerance_mm = 1.0\n")
     assert config.whegs.front_wheg_length_mm == 70.0 and config.wheg_tolerance_mm == 1.0
+
+
+# Red-team findings (issue 16): hostile numbers and nesting are named errors; an unkeyed link is explicit.
+
+@pytest.mark.parametrize("literal", ["9" * 400, "-" + "9" * 400, "1e999", "nan", "inf"],
+                         ids=["huge", "huge-negative", "1e999", "nan", "inf"])
+def test_huge_or_non_finite_numbers_are_named_not_overflow_errors(literal):
+    with pytest.raises(ConfigError) as info:
+        parse_config(f"[loop]\nrate_hz = {literal}\n[battery]\nmin_voltage_v = {literal}\n")
+    text = str(info.value)
+    assert "loop.rate_hz" in text and "battery.min_voltage_v" in text and len(text) < 600
+
+
+def test_huge_integers_in_whole_number_keys_are_out_of_range():
+    with pytest.raises(ConfigError, match="loop.stall_periods: out of range"):
+        parse_config("[loop]\nstall_periods = " + "9" * 400 + "\n")
+
+
+def test_deeply_nested_toml_is_a_config_error_not_a_recursion_error():
+    with pytest.raises(ConfigError, match="nested"):
+        parse_config("[robot]\nname = " + "[" * 100_000 + "]" * 100_000 + "\n")
+
+
+def test_insecure_link_is_an_explicit_setting_that_contradicts_a_key_file():
+    assert parse_config("[link]\ninsecure = true\n").insecure is True
+    assert RobotConfig().insecure is False
+    with pytest.raises(ConfigError, match="link.insecure"):
+        parse_config('[link]\ninsecure = true\nkey_file = "link.key"\n')
+    with pytest.raises(ConfigError, match="link.insecure: must be true or false"):
+        parse_config('[link]\ninsecure = "yes"\n')
+
+
+def test_robot_name_is_bounded_so_status_stays_small():
+    with pytest.raises(ConfigError, match="robot.name"):
+        parse_config(f'[robot]\nname = "{"n" * 500}"\n')

@@ -48,7 +48,8 @@ def test_unopenable_link_port_is_exit_2(capsys):
 
 
 def test_robot_run_with_a_missing_bus_is_one_line_exit_2(tmp_path, capsys):
-    code = robot_main(["run", "--bus", "/dev/no-such-servo-bus", "--link", "pty", "--state-dir", str(tmp_path)])
+    code = robot_main(["run", "--bus", "/dev/no-such-servo-bus", "--link", "pty", "--state-dir", str(tmp_path),
+                       "--insecure"])
     assert code == 2
     err = capsys.readouterr().err
     assert "no-such-servo-bus" in err and "Traceback" not in err
@@ -60,3 +61,31 @@ def test_robot_run_with_a_bad_config_names_the_key(tmp_path, capsys):
     code = robot_main(["run", "--bus", "rhexsim://", "--link", "pty", "--config", str(config),
                        "--state-dir", str(tmp_path)])
     assert code == 2 and "loop.rate_hz: out of range" in capsys.readouterr().err
+
+
+def test_robot_run_without_a_key_refuses_to_start_unless_insecure_is_explicit(tmp_path, capsys):
+    code = robot_main(["run", "--bus", "rhexsim://", "--link", "pty", "--state-dir", str(tmp_path)])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1
+    assert "no key" in err and "rhex-robot keygen --out" in err and "--insecure" in err
+
+
+def test_robot_run_refuses_a_key_file_readable_by_others_with_the_chmod(tmp_path, capsys):
+    from shared.link.auth import write_new_key
+
+    key = tmp_path / "link.key"
+    write_new_key(key)
+    key.chmod(0o640)
+    code = robot_main(["run", "--bus", "rhexsim://", "--link", "pty", "--state-dir", str(tmp_path), "--key", str(key)])
+    err = capsys.readouterr().err
+    assert code == 2 and f"chmod 600 {key}" in err and err.count("\n") == 1
+
+
+def test_robot_run_with_a_key_and_insecure_is_a_contradiction(tmp_path, capsys):
+    from shared.link.auth import write_new_key
+
+    key = tmp_path / "link.key"
+    write_new_key(key)
+    code = robot_main(["run", "--bus", "rhexsim://", "--link", "pty", "--state-dir", str(tmp_path), "--key", str(key),
+                       "--insecure"])
+    assert code == 2 and "contradicts" in capsys.readouterr().err

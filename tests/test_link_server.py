@@ -42,7 +42,8 @@ def _server(key=None, clock=lambda: 0.0):
     from firmware_py.link.server import LinkServer
 
     handler = RecordingHandler()
-    return LinkServer(handler, RobotAuth(key, MemoryCounterStore()), clock=clock), handler
+    auth = RobotAuth(key, MemoryCounterStore()) if key is not None else RobotAuth(None, insecure=True)
+    return LinkServer(handler, auth, clock=clock, log=lambda _: None), handler
 
 
 def test_ping_is_acknowledged_with_the_request_id():
@@ -120,3 +121,72 @@ def test_unknown_version_is_refused_by_name():
     [item] = FrameDecoder().feed(out)
     reply = decode_reply(item[1:])
     assert reply.reason == messages.UNKNOWN_VERSION and reply.re == 13 and handler.seen == []
+
+
+# Red-team findings (issue 16): every well-formed frame answered, whatever the disk or the handler does.
+
+class FullDisk(MemoryCounterStore):
+    def save_counter(self, counter):
+        raise OSError(28, "No space left on device")
+
+
+def test_with_an_unwritable_counter_store_stop_and_status_are_answered_and_acted_on_the_rest_refused():
+    from firmware_py.link.server import LinkServer
+
+    handler = RecordingHandler()
+    server = LinkServer(handler, RobotAuth(KEY, FullDisk()), log=lambda _: None)
+    client = ClientAuth(KEY)
+    [stop] = _exchange(server, client, Request("mode", 20, {"mode": "stop"}))
+    [status] = _exchange(server, client, Request("status", 21))
+    [push] = _exchange(server, client, Request("push", 22, {"design": {}, "force": False}))
+    [walk] = _exchange(server, client, Request("mode", 23, {"mode": "walk"}))
+    assert stop.ok and status.ok
+    assert [r.type for r in handler.seen] == ["mode", "status"] and handler.seen[0].body == {"mode": "stop"}
+    for refused in (push, walk):
+        assert refused.reason == messages.INTERNAL and "counter could not be stored" in refused.detail
+    assert "No space left" in server.stats.to_dict()["counter_store"]
+
+
+def test_every_reply_fits_one_frame_whatever_the_handler_returns():
+    from firmware_py.link.server import LinkServer
+    from shared.link.framing import MAX_PAYLOAD
+
+    class Bloated:
+        def handle(self, request):
+            return {"mode": "walk", "log": ["x" * 300] * 100, "meta": {f"k{i}": i for i in range(3000)},
+                    "detail": "y" * 20_000}
+
+    server = LinkServer(Bloated(), RobotAuth(KEY, MemoryCounterStore()), log=lambda _: None)
+    client = ClientAuth(KEY)
+    counter, payload = client.seal_request(encode_request(Request("status", 30)))
+    [out] = server.handle_bytes(b"\x00" + encode_frame(payload))
+    [item] = FrameDecoder().feed(out)
+    assert len(item) <= MAX_PAYLOAD
+    text, authenticated = client.open_reply(item, counter)
+    reply = decode_reply(text)
+    assert authenticated and reply.ok and reply.body["mode"] == "walk" and reply.body["truncated"] is True
+
+
+def test_hostile_input_echoed_in_the_stats_is_bounded():
+    server, _ = _server()
+    msg = encode_request(Request("ping", 31)).replace(b'"ping"', b'"' + b"z" * 7000 + b'"')
+    server.handle_bytes(b"\x00" + encode_frame(b"\x00" + msg))
+    assert server.stats.refusals == 1 and len(server.stats.to_dict()["last_refusal"]) <= 200
+
+
+def test_stats_say_whether_the_link_is_authenticated():
+    assert _server(KEY)[0].stats.to_dict()["auth"] == "hmac-sha256"
+    assert _server()[0].stats.to_dict()["auth"] == "insecure"
+
+
+def test_an_insecure_server_says_so_when_it_starts():
+    from firmware_py.link.server import LinkServer
+    from shared.link.transport import PtyTransport
+
+    lines = []
+    transport = PtyTransport()
+    server = LinkServer(RecordingHandler(), RobotAuth(None, insecure=True), transport, log=lines.append)
+    server.start()
+    server.stop()
+    transport.close()
+    assert len(lines) == 1 and "NOT authenticated" in lines[0]

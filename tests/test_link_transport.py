@@ -113,7 +113,7 @@ def test_socket_url_link_through_pyserial():
     def accept():
         conn, _ = listener.accept()
         holder["transport"] = _SocketTransport(conn)
-        holder["server"] = LinkServer(EchoHandler(), RobotAuth(None), holder["transport"], log=lambda _: None)
+        holder["server"] = LinkServer(EchoHandler(), RobotAuth(None, insecure=True), holder["transport"], log=lambda _: None)
         holder["server"].start()
 
     t = threading.Thread(target=accept)

@@ -81,3 +81,26 @@ def test_counter_round_trips_and_damage_is_reported(tmp_path):
     store.counter_path.write_text("{not json")
     fresh = StateStore(tmp_path)
     assert fresh.load_counter() == 0 and "damaged" in fresh.counter_warning
+
+
+def test_counter_record_is_the_reserved_mark_and_a_legacy_highest_is_read(tmp_path):
+    store = StateStore(tmp_path)
+    store.save_counter(42)
+    assert json.loads(store.counter_path.read_text()) == {"reserved": 42}
+    store.counter_path.write_text('{"highest": 77}\n')
+    assert StateStore(tmp_path).load_counter() == 77
+
+
+@pytest.mark.parametrize("text", ['{"reserved": ' + "9" * 400 + "}", '{"reserved": ' + "[" * 50_000 + "]" * 50_000 + "}",
+                                  '{"reserved": 1e999}'], ids=["huge", "nested", "infinite"])
+def test_hostile_counter_record_is_damage_not_a_crash(tmp_path, text):
+    store = StateStore(tmp_path)
+    store.counter_path.write_text(text)
+    assert store.load_counter() == 0 and "damaged" in store.counter_warning
+
+
+def test_deeply_nested_design_record_is_damage_not_a_crash(tmp_path):
+    store = StateStore(tmp_path)
+    store.design_path.write_text('{"store": "rhex-state/1", "design": ' + "[" * 100_000 + "]" * 100_000 + "}")
+    design, warning = StateStore(tmp_path).load_design()
+    assert design == nominal_design() and "damaged" in warning

@@ -1,4 +1,4 @@
-"""Optional link authentication: HMAC-SHA256 over each frame payload, a monotonic counter against replays.
+"""Link authentication: HMAC-SHA256 over each frame payload, a monotonic counter against replays.
 
 Envelope (the payload of one frame)::
 
@@ -10,18 +10,28 @@ Envelope (the payload of one frame)::
 answers, so an old reply cannot be passed off as the answer to a new request, and its kind byte
 differs from a request's, so a request cannot be reflected back as a reply.
 
-The robot accepts a request only if its counter is above the highest it has seen; it persists the
-new highest (through a ``CounterStore``) *before* acting, so a replay after a power cut is refused
-too. The laptop's counter is the wall clock in microseconds, kept strictly increasing within a
-process: it grows across runs without the laptop storing anything. If another laptop's clock ran
-ahead, the robot's (authenticated) ``replay`` refusal names its highest counter and the client
-retries once above it.
+The robot accepts a request only if its counter is above the highest it has seen. Against a
+replay after a power cut it keeps a reserved mark in a ``CounterStore``: before acting on a counter
+above the mark it stores a new mark ``reserve`` above it (write-ahead), so every counter it ever
+accepted is at or below the stored mark, and after a restart it refuses everything up to the mark.
+One store write (two fsyncs) then covers ``reserve`` counter units, 60 s of the laptop's clock,
+instead of one per request. The laptop's counter is the wall clock in microseconds, kept strictly
+increasing within a process: it grows across runs without the laptop storing anything. After a
+restart, or when another laptop's clock ran ahead, the robot's (authenticated) ``replay`` refusal
+names its highest counter and the client retries once above it.
 
-A refusal the robot cannot authenticate (the request's tag was wrong, or the robot has no key) is
-sent plain; the laptop believes a plain reply only when it is a refusal, which can do no harm.
+When the store cannot be written (a full or read-only disk), the counter is still spent in memory
+and ``open_request`` raises ``CounterStoreError`` carrying the request: the server then acts only
+on requests that are harmless to replay after a restart (``ping``, ``status``, ``mode stop``).
 
-Key file: the key as hexadecimal text, at least 32 hex digits (16 bytes), whitespace ignored;
-``rhex-codesign keygen FILE`` writes a 32-byte one.
+A refusal the robot cannot authenticate (the request's tag was wrong) is sent plain; a laptop with
+a key never lets a plain reply change what it does (``shared.link.client``).
+
+A robot without a key must say so (``RobotAuth(None, insecure=True)``; ``rhex-robot run
+--insecure`` or ``[link] insecure = true``): anyone who can reach its link can then push, walk and
+stop it. Key file: the key as hexadecimal text, at least 32 hex digits (16 bytes), whitespace
+ignored, readable by its owner only (mode 0600: anything looser is refused with the ``chmod`` that
+fixes it); ``rhex-robot keygen --out FILE`` or ``rhex-codesign keygen FILE`` writes a 32-byte one.
 """
 
 from __future__ import annotations
@@ -30,6 +40,7 @@ import hashlib
 import hmac
 import os
 import secrets
+import stat
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -37,7 +48,7 @@ from pathlib import Path
 from typing import Protocol
 
 from shared.link import messages
-from shared.link.errors import AuthError, KeyFileError, MessageError
+from shared.link.errors import AuthError, KeyFileError, LinkError, MessageError
 
 KIND_PLAIN = 0x00
 KIND_REQUEST = 0x01
@@ -46,17 +57,43 @@ COUNTER_BYTES = 8
 TAG_BYTES = 32
 MIN_KEY_BYTES = 16
 MAX_COUNTER = 2**64 - 1
+#: Counter units (the laptop's microseconds) reserved by one store write: 60 s of requests.
+RESERVE_COUNTER = 60_000_000
+AUTH_HMAC = "hmac-sha256"
+AUTH_INSECURE = "insecure"
+#: A key file is a line of hex; anything longer is not one.
+MAX_KEY_FILE_BYTES = 4096
+
+
+class CounterStoreError(LinkError):
+    """The replay counter could not be stored; the request (``counter``, ``message``) verified."""
+
+    def __init__(self, counter: int, message: bytes, detail: str) -> None:
+        super().__init__(detail)
+        self.counter = counter
+        self.message = message
+        self.detail = detail
 
 
 def load_key(path: str | Path) -> bytes:
-    """The pre-shared key in a key file; raises ``KeyFileError`` naming what is wrong."""
+    """The pre-shared key in a key file; raises ``KeyFileError`` naming what is wrong (and how to fix it)."""
     path = Path(path)
     try:
-        text = path.read_text(encoding="ascii")
+        mode = path.stat().st_mode
     except FileNotFoundError as exc:
-        raise KeyFileError(f"key file {path} does not exist (make one with: rhex-codesign keygen {path})") from exc
+        raise KeyFileError(f"key file {path} does not exist (make one with: rhex-robot keygen --out {path})") from exc
+    except OSError as exc:
+        raise KeyFileError(f"key file {path} cannot be read: {exc.strerror or exc}") from exc
+    if stat.S_ISREG(mode) and mode & 0o077:
+        raise KeyFileError(f"key file {path} is readable by others (mode {stat.S_IMODE(mode):04o}); "
+                           f"fix it with: chmod 600 {path}")
+    try:
+        with open(path, "rb") as f:
+            text = f.read(MAX_KEY_FILE_BYTES + 1).decode("ascii")
     except (OSError, UnicodeDecodeError) as exc:
         raise KeyFileError(f"key file {path} cannot be read as hex text: {exc}") from exc
+    if len(text) > MAX_KEY_FILE_BYTES:
+        raise KeyFileError(f"key file {path} is longer than {MAX_KEY_FILE_BYTES} bytes: not a key file")
     hex_digits = "".join(text.split())
     try:
         key = bytes.fromhex(hex_digits)
@@ -129,16 +166,37 @@ class MemoryCounterStore:
 
 
 class RobotAuth:
-    """The robot's side: verify requests, refuse replays, seal replies."""
+    """The robot's side: verify requests, refuse replays, seal replies.
 
-    def __init__(self, key: bytes | None, store: CounterStore | None = None) -> None:
+    ``reserved`` is the stored mark (every counter accepted so far is at or below it), ``highest``
+    the highest accepted; ``counter_writes`` counts store writes, ``store_error`` the last failure.
+    """
+
+    def __init__(self, key: bytes | None, store: CounterStore | None = None, *, insecure: bool = False,
+                 reserve: int = RESERVE_COUNTER) -> None:
+        if key is None and not insecure:
+            raise KeyFileError("the robot's link has no key: make one (rhex-robot keygen --out FILE) and set [link] "
+                               "key_file, or accept unauthenticated requests explicitly with --insecure")
         self.key = key
         self.store = store or MemoryCounterStore()
-        self.highest = self.store.load_counter() if key is not None else 0
+        self.reserve = max(1, reserve)
+        self.reserved = self.store.load_counter() if key is not None else 0
+        self.highest = self.reserved
+        self.counter_writes = 0
+        self.store_error: str | None = None
 
     @property
     def required(self) -> bool:
         return self.key is not None
+
+    @property
+    def insecure(self) -> bool:
+        return self.key is None
+
+    @property
+    def auth_mode(self) -> str:
+        """``hmac-sha256``, or ``insecure`` for a robot that accepts unauthenticated requests."""
+        return AUTH_INSECURE if self.key is None else AUTH_HMAC
 
     def open_request(self, payload: bytes) -> tuple[int | None, bytes]:
         """(counter or None, message) of an acceptable request; raises ``AuthError`` or ``MessageError``."""
@@ -160,9 +218,20 @@ class RobotAuth:
             # The tag verified, so the refusal can be sealed for this counter and trusted by the laptop.
             exc.verified_counter = env.counter
             raise exc
-        # Write-ahead: once persisted, this counter is spent even if the robot dies mid-request.
-        self.store.save_counter(env.counter)
+        # Spent in memory first: replays in this run are refused whatever the store does.
         self.highest = env.counter
+        if env.counter > self.reserved:
+            mark = min(env.counter + self.reserve, MAX_COUNTER)
+            # Write-ahead: once stored, every counter up to the mark is spent even across a power cut.
+            try:
+                self.store.save_counter(mark)
+            except OSError as exc:
+                self.store_error = f"{type(exc).__name__}: {exc.strerror or exc}"
+                raise CounterStoreError(env.counter, env.message,
+                                        f"the replay counter could not be stored ({self.store_error})") from exc
+            self.reserved = mark
+            self.counter_writes += 1
+            self.store_error = None
         return env.counter, env.message
 
     def seal_reply(self, counter: int | None, message: bytes) -> bytes:
