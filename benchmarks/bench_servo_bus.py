@@ -32,6 +32,7 @@ from firmware_py.errors import BusError  # noqa: E402
 from firmware_py.xl320 import protocol as p  # noqa: E402
 from firmware_py.xl320.driver import ServoBus  # noqa: E402
 from firmware_py.xl320.port import SerialPortHandler  # noqa: E402
+from hil.xl320_protocol import status_bytes, wire_time_s  # noqa: E402
 
 IDS = (1, 2, 3, 4, 5, 6)
 BAUD = 1_000_000
@@ -42,8 +43,8 @@ def exchange_wire_time_s(return_delay_s: float, n: int = len(IDS), baud: int = B
     """Bytes on the line for one exchange, at ``baud``, plus n return delays."""
     sync_write = len(p.sync_write(32, 2, [(i, b"\x00\x00") for i in IDS[:n]]).encode())
     sync_read = len(p.sync_read(37, 2, IDS[:n]).encode())
-    replies = n * len(p.status(1, 0, b"\x00\x00").encode())
-    return p.wire_time_s(sync_write + sync_read + replies, baud) + n * return_delay_s
+    replies = n * len(status_bytes(1, 0, b"\x00\x00"))
+    return wire_time_s(sync_write + sync_read + replies, baud) + n * return_delay_s
 
 
 def proc_cpu_s(pid: int) -> float:

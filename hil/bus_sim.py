@@ -29,7 +29,7 @@ import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 
-from firmware_py.xl320 import protocol as p
+from hil import xl320_protocol as p
 from hil.bus_faults import Fault
 from hil.servo_physics import DEFAULT_SUPPLY_V, IndependentPlants, LoadModel, MotorPlant, PlantWorld
 from hil.xl320_sim import SimulatedXL320
@@ -305,7 +305,7 @@ class SimulatedBus:
             frames = []
             delay = 0.0
             for s, reply in group:
-                frame = reply.encode()
+                frame = p.encode_status(reply)
                 fault = self._active("drop", s.slot)
                 if fault is not None and self._rng.random() < fault.probability:
                     self.stats.dropped_replies += 1

@@ -6,8 +6,9 @@ the way the real servo does and returns the status packet it sends (or None):
   force when the request arrived); a broadcast is answered only for ping, sync read and bulk read;
   the reply carries the ID the servo had when the request arrived.
 - reads may span undefined gaps (read as 0) but not run past the table; writes are checked whole
-  against ``firmware_py.xl320.control_table`` (EEPROM locked while torque is on: access error;
-  out of range: data range error; undefined or read-only: access error) and change nothing if refused.
+  against the servo's own table, ``hil.xl320_control_table`` (EEPROM locked while torque is on:
+  access error; out of range: data range error; undefined or read-only: access error) and change
+  nothing if refused.
 - reg write holds one write until action; reboot and factory reset answer first, then restart
   (unresponsive for ``boot_time_s``); the EEPROM image (ID, baud, mode ...) survives a reboot,
   factory reset restores it to defaults (option 0x01 keeps the ID, 0x02 the ID and baud rate).
@@ -25,8 +26,8 @@ from __future__ import annotations
 
 import math
 
-from firmware_py.xl320 import control_table as ct
-from firmware_py.xl320 import protocol as p
+from hil import xl320_control_table as ct
+from hil import xl320_protocol as p
 from hil.servo_physics import PlantCommand, ServoPlant
 from shared.xl320_units import (
     DIRECTION_BIT,
@@ -45,7 +46,7 @@ OVERLOAD_RATIO = 0.9
 OVERLOAD_TIME_S = 1.0
 MOVING_THRESHOLD_RAD_S = 2 * RAD_S_PER_SPEED_UNIT
 
-_A = {r.name: r.address for r in ct.TABLE}
+_A = ct.ADDRESS
 _EEPROM_SLICE = slice(0, ct.EEPROM_END)
 
 

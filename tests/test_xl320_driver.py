@@ -29,6 +29,7 @@ from hil.bus_faults import parse_fault
 from hil.bus_sim import SimulatedBus, default_world
 from hil.pty_server import PtyBusServer
 from hil.serial_handlers.protocol_rhexsim import register_bus, unregister_bus
+from hil.xl320_protocol import encode_status, status_bytes, wire_time_s
 from shared.xl320_units import RAD_PER_POSITION_UNIT
 
 IDS = (1, 2, 3, 4, 5, 6)
@@ -348,7 +349,7 @@ def responder():
 
 
 # CRC-valid status packets of any shape: the SDK accepts them, the driver must still check them.
-valid_but_wrong = st.builds(lambda sid, err, params, n: p.Status(sid, err, params).encode() * n,
+valid_but_wrong = st.builds(lambda sid, err, params, n: encode_status(p.Status(sid, err, params)) * n,
                             st.sampled_from([1, 2, 3]), st.integers(0, 255), st.binary(max_size=12),
                             st.integers(1, 3))
 
@@ -378,8 +379,8 @@ def test_hostile_replies_raise_bus_errors_only(responder, reply):
 
 def sync_read_wire_time_s(n: int, return_delay_s: float) -> float:
     request = len(p.sync_read(37, 2, list(range(1, n + 1))).encode())
-    reply = len(p.status(1, 0, b"\x00\x00").encode())
-    return p.wire_time_s(request + n * reply, 1_000_000) + n * return_delay_s
+    reply = len(status_bytes(1, 0, b"\x00\x00"))
+    return wire_time_s(request + n * reply, 1_000_000) + n * return_delay_s
 
 
 def test_realtime_pty_bus_spends_wire_time_and_return_delays():
@@ -408,11 +409,11 @@ def test_realtime_in_process_bus_spends_wire_time_and_return_delays():
 def test_a_reply_shorter_than_the_read_is_corrupt_not_its_crc_as_data(responder):
     timing = ReplyTiming(latency_s=0.0, return_delay_s=0.0, margin_s=0.01)
     with ServoBus.open(responder.path, timing=timing) as driver:
-        responder.reply = p.status(1, 0, b"\x05").encode()
+        responder.reply = status_bytes(1, 0, b"\x05")
         assert driver.read_register(1, "led") == 5
-        responder.reply = p.status(1).encode()  # e.g. a late acknowledgement of an earlier write
+        responder.reply = status_bytes(1)  # e.g. a late acknowledgement of an earlier write
         with pytest.raises(CorruptReplyError, match="0 byte"):
             driver.read_register(1, "led")
-        responder.reply = p.status(1, 0, b"\x10").encode() + p.status(2, 0, b"\x10").encode()
+        responder.reply = status_bytes(1, 0, b"\x10") + status_bytes(2, 0, b"\x10")
         with pytest.raises(CorruptReplyError, match="1 byte"):
             driver.read_positions([1, 2])

@@ -1,29 +1,19 @@
-"""The XL-320 control table as data: address, size, access, range, EEPROM or RAM, unit.
+"""The XL-320 control table as the robot's driver sees it: address, size, access, range, EEPROM or RAM.
 
-Both the robot's driver (to validate before it writes, and to name what it reads) and the
-simulated servo (to answer as the real one does) use these declarations.
+The driver validates a value against its register before it writes (``Register.encode``), names
+what it reads (``register``, ``BY_NAME``), and knows that EEPROM registers (addresses 0-18) take
+a write only while torque is off. Ranges follow the stricter reading where the ROBOTIS e-manual
+contradicts itself: voltage limits (13, 14) 50-160 (5.0-16.0 V), not 50-250; temperature limit
+(12) 0-100 C, not 0-150; the input-voltage bit of hardware error status (50) is 0x04, as in the
+shutdown register (18), not 0x10.
 
-Rules the simulated servo applies and the driver relies on:
-- EEPROM (addresses 0-18) is writable only while torque is off; otherwise an access error.
-- A write must cover whole registers, all writable; an undefined or read-only byte in the span is
-  an access error, a register cut in half a data length error, a value outside the register's
-  range a data range error. A rejected write changes nothing.
-- A read may span the undefined gaps (they read as 0) but not run past the end of the table.
-
-Where the ROBOTIS e-manual contradicts itself we take the STRICTER reading, so code that works
-against the simulated servo never depends on the laxer one:
-- voltage limits (13, 14): range 50-160 (5.0-16.0 V), not 50-250;
-- temperature limit (12): range 0-100 C, not 0-150;
-- the input-voltage bit of hardware error status (50) is 0x04 (bit 2), as in the shutdown
-  register (18) on the same page, not 0x10.
+The simulated servo declares its own table from the datasheet; a test holds the two together.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from enum import Enum, IntEnum
-
-from firmware_py.xl320.protocol import ErrorNumber
 
 MODEL_NUMBER = 350  # XL-320
 MODEL_NAME = "XL-320"
@@ -135,15 +125,6 @@ TABLE: tuple[Register, ...] = (
 del E, R_, RO, RW
 
 BY_NAME: dict[str, Register] = {r.name: r for r in TABLE}
-TABLE_SIZE = max(r.end for r in TABLE)  # 53
-EEPROM_END = max(r.end for r in TABLE if r.area is Area.EEPROM)  # 19
-
-#: The register each defined byte belongs to (None for the undefined gaps).
-_OWNER: list[Register | None] = [None] * TABLE_SIZE
-for _reg in TABLE:
-    for _a in range(_reg.address, _reg.end):
-        _OWNER[_a] = _reg
-del _reg, _a
 
 
 def register(name: str) -> Register:
@@ -151,71 +132,6 @@ def register(name: str) -> Register:
         return BY_NAME[name]
     except KeyError:
         raise KeyError(f"the XL-320 has no register {name!r}") from None
-
-
-def owner(address: int) -> Register | None:
-    """The register a byte address belongs to, None for an undefined address."""
-    return _OWNER[address] if 0 <= address < TABLE_SIZE else None
-
-
-def defaults(firmware_version: int) -> bytearray:
-    """The whole table as a factory-fresh servo holds it (live readings zero)."""
-    image = bytearray(TABLE_SIZE)
-    for reg in TABLE:
-        value = firmware_version if reg.name == "firmware_version" else (reg.default or 0)
-        image[reg.address:reg.end] = value.to_bytes(reg.size, "little")
-    return image
-
-
-class Refused(ValueError):
-    """Why a servo refuses a read or write; ``error_number`` is its Protocol 2.0 error number."""
-
-    def __init__(self, message: str, error_number: int) -> None:
-        super().__init__(message)
-        self.error_number = error_number
-
-
-ACCESS_ERROR = ErrorNumber.ACCESS
-DATA_RANGE_ERROR = ErrorNumber.DATA_RANGE
-DATA_LENGTH_ERROR = ErrorNumber.DATA_LENGTH
-
-
-def check_write(address: int, data: bytes, torque_on: bool) -> list[tuple[Register, int]]:
-    """The (register, value) pairs a write sets, or ``Refused`` as the servo answers it."""
-    end = address + len(data)
-    if not data:
-        raise Refused("a write with no data", DATA_LENGTH_ERROR)
-    if address < 0 or end > TABLE_SIZE:
-        raise Refused(f"write of {len(data)} byte(s) at {address} runs past the table (size {TABLE_SIZE})",
-                            ACCESS_ERROR)
-    out: list[tuple[Register, int]] = []
-    a = address
-    while a < end:
-        reg = _OWNER[a]
-        if reg is None:
-            raise Refused(f"address {a} is undefined", ACCESS_ERROR)
-        if not reg.writable:
-            raise Refused(f"{reg.name} (address {reg.address}) is read-only", ACCESS_ERROR)
-        if reg.area is Area.EEPROM and torque_on:
-            raise Refused(f"{reg.name} is in EEPROM: turn torque off before writing it", ACCESS_ERROR)
-        if a != reg.address or reg.end > end:
-            raise Refused(f"{reg.name} is {reg.size} bytes at {reg.address}: write all of it",
-                                DATA_LENGTH_ERROR)
-        value = int.from_bytes(data[a - address:reg.end - address], "little")
-        if not reg.minimum <= value <= reg.maximum:
-            raise Refused(f"{reg.name} value {value} outside {reg.minimum}..{reg.maximum}", DATA_RANGE_ERROR)
-        out.append((reg, value))
-        a = reg.end
-    return out
-
-
-def check_read(address: int, length: int) -> None:
-    """``Refused`` (as the servo answers) if a read cannot be served; gaps read as 0."""
-    if length <= 0:
-        raise Refused("a read of no bytes", DATA_LENGTH_ERROR)
-    if address < 0 or address + length > TABLE_SIZE:
-        raise Refused(f"read of {length} byte(s) at {address} runs past the table (size {TABLE_SIZE})",
-                            ACCESS_ERROR)
 
 
 def hardware_error_names(bits: int) -> list[str]:
