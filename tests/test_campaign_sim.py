@@ -21,7 +21,7 @@ def _csv(path):
 def test_tiny_campaign_on_the_simulator_reproduces_its_studies_in_the_cross_evaluation(tmp_path, capsys):
     out = tmp_path / "c"
     assert main(["campaign", "--quiet", "--method", "random", "--trials", "3", "--terrains", "flat", "rough",
-                 "--objectives", "efficiency", "--duration", "1", "--cross-seeds", "2", "--workers", "2",
+                 "--objectives", "efficiency", "--duration", "2", "--cross-seeds", "2", "--workers", "2",
                  "--out", str(out)]) == 0
     assert "cross-evaluation on rough" in capsys.readouterr().out
     rows = {r["terrain"]: r for r in _csv(out / "summary.csv")}
@@ -39,10 +39,10 @@ def test_tiny_campaign_on_the_simulator_reproduces_its_studies_in_the_cross_eval
         # worker process, gives the study's numbers exactly.
         # (Cells are found by the design's parameters: two studies may well find the same design.)
         design = load_design(out / "designs" / f"eop-{terrain}.json", require_morphology=True)
-        key = cell_key(design, terrain, 0, 1.0, "electrical", DEFAULT_EVALUATOR)
+        key = cell_key(design, terrain, 0, 2.0, "electrical", DEFAULT_EVALUATOR)
         own = [c for c in cells if c.key == key]
         assert len(own) == 1 and own[0].metrics["efficiency_m_per_j"] == best.metrics["efficiency_m_per_j"]
-        assert design.meta["terrain"] == terrain and design.meta["duration_s"] == 1.0
+        assert design.meta["terrain"] == terrain and design.meta["duration_s"] == 2.0
         assert main(["validate", str(out / "designs" / f"eop-{terrain}.json")]) == 0
         assert len(list((out / "whegs" / f"eop-{terrain}").glob("*.stl"))) == 6
     matrix = {(r["design"], r["terrain"]): r for r in _csv(out / "crosseval.csv")}
