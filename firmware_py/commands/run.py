@@ -129,7 +129,7 @@ def run(args: argparse.Namespace) -> int:
         except TransportError as exc:
             raise CliError(str(exc)) from exc
         server = LinkServer(runtime.service, auth, transport)
-        runtime.attach_link(server.stats, "hmac-sha256" if key else "none")
+        runtime.attach_link(server.stats)
         server.start()
         source = "stored" if store.design_path.exists() and not warning else "nominal"
         g = design.gait

@@ -27,11 +27,10 @@ class Runtime:
         self.loop = ControlLoop(config, bus, design, sampler=sampler, clock=clock, sleep=sleep)
         self.service = RobotService(self.loop, config, store=store, warnings=warnings)
 
-    def attach_link(self, stats: Any, auth_mode: str | None = None) -> None:
-        """The link server's stats feed the link watchdog and status; ``auth_mode`` is shown in status."""
+    def attach_link(self, stats: Any) -> None:
+        """The link server's stats (its authentication mode among them) feed the link watchdog and status."""
         self.loop.link_stats = stats
         self.service.link_stats = stats
-        self.service.link_auth = auth_mode
 
     def run(self, start_mode: Mode | str | None = None, max_ticks: int | None = None) -> bool:
         return self.loop.run(start_mode, max_ticks)

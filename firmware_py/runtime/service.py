@@ -45,8 +45,6 @@ class RobotService:
         self.warnings = list(warnings or [])
         #: The link server's stats, for status; None without a link.
         self.link_stats: Any = None
-        #: What status says about the link's authentication (set by whoever opens the link).
-        self.link_auth: str | None = None
         self._handlers: dict[str, Callable[[Request], dict[str, Any]]] = {
             "ping": self._ping,
             "status": lambda request: self.status(),
@@ -159,7 +157,6 @@ class RobotService:
             "servos": {str(k): v.to_dict() for k, v in sorted(loop.servo_health.items())},
             "legs": legs,
             "link": self.link_stats.to_dict() if self.link_stats is not None else None,
-            "link_auth": self.link_auth,
             "warnings": list(self.warnings),
         }
 
