@@ -7,8 +7,15 @@ the pyserial URL ``rhexsim://``.
 
 - Dispatch: a unicast instruction goes to the servo(s) with that ID; a broadcast to all. Only
   ping (every servo, in ID order), sync read and bulk read (in the listed order) answer a
-  broadcast. Two servos answering at once collide (the line is wired-AND: zero bits win).
-  A servo whose baud rate differs from the host's (when the transport knows it) hears noise.
+  broadcast. Servos sharing an ID answer together and garble each other's reply (``collide``),
+  so such servos must be set up one at a time, as on a real bus. A servo whose baud rate differs
+  from the host's (when the transport knows it) hears noise and answers nothing.
+- Servos are named by their *slot*: the ID they start with on an ordinary bus (the leg they
+  drive), or their number 1..N on a factory-fresh bus. ``SimulatedBus.factory_fresh(n)`` holds n
+  servos as they leave the factory (ID 1, 1 Mbps, return delay 500 us, joint mode, status return
+  level 2), none plugged in yet; ``plug()`` connects the next one (it boots: deaf for
+  ``BOOT_TIME_S``), ``unplug(slot)`` takes one off the line. What a servo wrote to its EEPROM
+  (ID, baud rate ...) stays with it when it is unplugged and plugged in again.
 - Time: before each packet the plants are advanced to now (``clock``, monotonic), in steps of at
   most ``protection_step_s`` with each servo's protection run after each, so legs turn while a
   host drives them. With ``realtime`` a reply is released only once the instruction and the
@@ -16,12 +23,16 @@ the pyserial URL ``rhexsim://``.
 - Power: ``supply_current_a`` (sum of the servos' supply currents), ``supply_voltage_v`` and the
   integrated ``supply_energy_j``, for a simulated power sensor.
 - Faults: ``hil.bus_faults`` (``add_fault``, ``clear_faults``).
+- Any bytes are survived: the parser resynchronises after garbage, and a packet that makes the
+  simulator itself fail is logged and counted (``stats.internal_errors``), never raised to the
+  transport, so the bus keeps answering.
 
 Thread safety: ``lock`` guards all state; transports and inspecting tests take it.
 """
 
 from __future__ import annotations
 
+import logging
 import math
 import random
 import threading
@@ -31,8 +42,12 @@ from dataclasses import dataclass, field
 
 from hil import xl320_protocol as p
 from hil.bus_faults import Fault
-from hil.servo_physics import DEFAULT_SUPPLY_V, IndependentPlants, LoadModel, MotorPlant, PlantWorld
-from hil.xl320_sim import SimulatedXL320
+from hil.servo_physics import DEFAULT_SUPPLY_V, IndependentPlants, LoadModel, MotorPlant, PlantCommand, PlantWorld
+from hil.xl320_sim import BOOT_TIME_S, SimulatedXL320
+
+log = logging.getLogger(__name__)
+
+_UNPOWERED = PlantCommand(0.0, False)
 
 DEFAULT_IDS = (1, 2, 3, 4, 5, 6)
 DEFAULT_BAUD = 1_000_000
@@ -41,6 +56,11 @@ PROTECTION_STEP_S = 0.005
 MIN_ADVANCE_S = 0.001
 #: Inter-byte gap after which a servo drops a packet it has begun to receive.
 BYTE_GAP_S = 0.0015
+#: How many bytes later than the first each further servo sharing an ID starts its reply: their
+#: return delays run on separate oscillators (about 1 % apart, several bit times at 1 Mbps).
+COLLISION_STAGGER_BYTES = 1
+#: What a factory-fresh XL-320 holds (the table's defaults); named here for ``factory_fresh``.
+FACTORY_ID = 1
 
 
 @dataclass(frozen=True)
@@ -60,6 +80,7 @@ class BusStats:
     dropped_replies: int = 0
     corrupted_replies: int = 0
     collisions: int = 0
+    internal_errors: int = 0
     by_instruction: dict[str, int] = field(default_factory=dict)
 
 
@@ -71,12 +92,48 @@ def default_world(ids: Sequence[int], *, initial_angles_rad: Mapping[int, float]
                                                          angle_rad=angles.get(slot, math.radians(150.0))))
 
 
+def collide(frames: Sequence[bytes]) -> bytes:
+    """What the host receives when several servos answer at once: never a valid packet.
+
+    The line is wired-AND (a zero bit wins); each further servo starts ``COLLISION_STAGGER_BYTES``
+    after the one before, so even identical replies (two factory-fresh servos answering a ping)
+    overlap out of step. Should the merged bytes still hold a packet that passes its CRC (about 1
+    in 65536), its last CRC byte is spoiled: two servos talking at once never read as one reply.
+    """
+    width = max(len(f) + k * COLLISION_STAGGER_BYTES for k, f in enumerate(frames))
+    merged = bytearray(b"\xff" * width)
+    for k, frame in enumerate(frames):
+        offset = k * COLLISION_STAGGER_BYTES
+        for i, byte in enumerate(frame):
+            merged[offset + i] &= byte
+    start = merged.find(p.HEADER)
+    while start >= 0:
+        if start + 7 <= len(merged):
+            end = start + 7 + (merged[start + 5] | merged[start + 6] << 8)
+            if end <= len(merged):
+                try:
+                    p.decode_frame(bytes(merged[start:end]))
+                except p.ProtocolError:
+                    pass
+                else:
+                    merged[end - 1] ^= 0xFF
+        start = merged.find(p.HEADER, start + 1)
+    return bytes(merged)
+
+
+class PlugError(ValueError):
+    """A plug or unplug the bus cannot do (no such servo, already plugged in or out)."""
+
+
 class SimulatedBus:
+    """Servos on one line. ``ids``: the slots (start-up IDs); ``eeprom``: register values every
+    servo starts with instead of the factory's; ``plugged``: whether they start on the line."""
+
     def __init__(self, ids: Iterable[int] = DEFAULT_IDS, *, world: PlantWorld | None = None,
                  realtime: bool = False, faults: Iterable[Fault] = (), seed: int = 0,
                  clock: Callable[[], float] = time.monotonic, supply_v: float = DEFAULT_SUPPLY_V,
                  eeprom: Mapping[str, int] | None = None,
-                 protection_step_s: float = PROTECTION_STEP_S) -> None:
+                 protection_step_s: float = PROTECTION_STEP_S, plugged: bool = True) -> None:
         self.ids = tuple(ids)
         if len(set(self.ids)) != len(self.ids):
             raise ValueError(f"servo IDs {self.ids} repeat")
@@ -96,7 +153,17 @@ class SimulatedBus:
         self.supply_energy_j = 0.0
         self.lock = threading.RLock()
         self._applied: dict[int, tuple[bool, float]] = {}
+        self.unplugged: set[int] = set() if plugged else set(self.ids)
         self._apply_faults()
+
+    @classmethod
+    def factory_fresh(cls, count: int, **kwargs) -> SimulatedBus:
+        """``count`` servos as they leave the factory, all ID 1, none plugged in (slots 1..count)."""
+        if not isinstance(count, int) or not 1 <= count <= p.MAX_ID:
+            raise ValueError(f"a factory-fresh bus holds 1..{p.MAX_ID} servos, not {count!r}")
+        if "eeprom" in kwargs or "ids" in kwargs:
+            raise ValueError("factory-fresh servos take the factory's settings, not ids= or eeprom=")
+        return cls(range(1, count + 1), eeprom={"id": FACTORY_ID}, plugged=False, **kwargs)
 
     def _plant_of(self, slot: int):
         try:
@@ -117,8 +184,13 @@ class SimulatedBus:
         raise KeyError(f"no simulated servo in slot {slot}")
 
     @property
+    def connected(self) -> list[SimulatedXL320]:
+        """The servos plugged into the line."""
+        return [s for s in self.servos if s.slot not in self.unplugged]
+
+    @property
     def supply_current_a(self) -> float:
-        return sum(s.plant.current_a for s in self.servos)
+        return sum(s.plant.current_a for s in self.connected)
 
     @property
     def supply_voltage_v(self) -> float:
@@ -129,7 +201,7 @@ class SimulatedBus:
 
     @property
     def supply_power_w(self) -> float:
-        return sum(s.plant.current_a * s.plant.voltage_v for s in self.servos)
+        return sum(s.plant.current_a * s.plant.voltage_v for s in self.connected)
 
     def snapshot(self) -> dict:
         """The state of every servo now, as the telemetry line writes it (see ``hil.pty_server``)."""
@@ -139,6 +211,7 @@ class SimulatedBus:
                 plant = s.plant
                 servos[str(s.slot)] = {
                     "id": s.servo_id,
+                    "plugged": s.slot not in self.unplugged,
                     "angle_rad": round(plant.position_rad % (2 * math.pi), 6),
                     "unwrapped_rad": round(plant.position_rad, 6),
                     "speed_rad_s": round(plant.speed_rad_s, 5),
@@ -186,6 +259,49 @@ class SimulatedBus:
                 s.plant.set_stuck(stuck)
                 s.plant.set_supply_voltage(volts)
                 self._applied[s.slot] = state
+                if s.slot not in self.unplugged:
+                    s.protect(0.0)  # a servo sees its supply voltage at once, not at the next physics step
+
+    # --- plugging servos in and out ----------------------------------------------------------
+    def plug(self, slot: int | None = None, t_s: float | None = None) -> int:
+        """Connect servo ``slot`` (default: the lowest one not plugged in); it powers up and boots."""
+        with self.lock:
+            if slot is None:
+                if not self.unplugged:
+                    raise PlugError(f"all {len(self.servos)} servos are plugged in")
+                slot = min(self.unplugged)
+            servo = self._slot(slot)
+            if slot not in self.unplugged:
+                raise PlugError(f"servo {slot} is plugged in already")
+            t_s = self.clock() if t_s is None else t_s
+            self.advance_to(t_s)
+            self.unplugged.discard(slot)
+            servo.boot()
+            servo.protect(0.0)
+            servo.down_until_s = t_s + BOOT_TIME_S
+            return slot
+
+    def unplug(self, slot: int | None = None) -> int:
+        """Take servo ``slot`` (default: the highest one plugged in) off the line; it loses power."""
+        with self.lock:
+            if slot is None:
+                plugged = [s.slot for s in self.connected]
+                if not plugged:
+                    raise PlugError("no servo is plugged in")
+                slot = max(plugged)
+            servo = self._slot(slot)
+            if slot in self.unplugged:
+                raise PlugError(f"servo {slot} is not plugged in")
+            self.advance_to()
+            self.unplugged.add(slot)
+            servo.boot()  # power gone: RAM (torque, speed) lost, EEPROM kept
+            return slot
+
+    def _slot(self, slot: int) -> SimulatedXL320:
+        try:
+            return self.servo(slot)
+        except KeyError:
+            raise PlugError(f"no servo {slot} on this bus (servos {', '.join(map(str, self.ids))})") from None
 
     # --- time --------------------------------------------------------------------------------
     def advance_to(self, t_s: float | None = None) -> None:
@@ -198,10 +314,12 @@ class SimulatedBus:
             while remaining > 1e-9:
                 busy = any(s.torque_enabled or s.plant.speed_rad_s != 0.0 for s in self.servos)
                 step = min(remaining, self.protection_step_s) if busy else remaining
-                commands = {s.slot: s.command() for s in self.servos}
+                unplugged = self.unplugged
+                commands = {s.slot: _UNPOWERED if s.slot in unplugged else s.command() for s in self.servos}
                 self.world.advance(step, commands)
                 for s in self.servos:
-                    s.protect(step)
+                    if s.slot not in unplugged:
+                        s.protect(step)
                 self.supply_energy_j += self.supply_power_w * step
                 self._now += step
                 remaining -= step
@@ -228,30 +346,37 @@ class SimulatedBus:
             return self._dispatch(self.parser.line_idle(), t_s, line_baud)
 
     def _listening(self, s: SimulatedXL320, t_s: float, line_baud: int | None) -> bool:
-        if s.is_down(t_s) or self._active("silent", s.slot) is not None:
+        if s.slot in self.unplugged or s.is_down(t_s) or self._active("silent", s.slot) is not None:
             return False
         return line_baud is None or s.baud_bps == line_baud
 
     def _dispatch(self, events: list, t_s: float, line_baud: int | None) -> list[Transmission]:
         out: list[Transmission] = []
         for event in events:
-            if isinstance(event, p.Corrupt):
-                self.stats.corrupt_received += 1
-                replies = []
-                for s in self.servos:
-                    if s.servo_id == event.servo_id and self._listening(s, t_s, line_baud):
-                        reply = s.refuse(event.servo_id, p.ErrorNumber.CRC, broadcast=False)
-                        if reply is not None:
-                            replies.append((s, reply))
-                out += self._schedule(len(event.raw), [replies], t_s, line_baud)
-            elif isinstance(event, p.Instruction):
-                self.stats.packets += 1
-                key = p.Inst(event.instruction).name if event.instruction in p.Inst._value2member_map_ else hex(event.instruction)
-                self.stats.by_instruction[key] = self.stats.by_instruction.get(key, 0) + 1
-                groups = self._execute(event, t_s, line_baud)
-                out += self._schedule(len(event.encode()) if self.realtime else 0, groups, t_s, line_baud)
-            # A status packet on the line is another servo's (or an echo): servos ignore it.
+            try:
+                out += self._dispatch_one(event, t_s, line_baud)
+            except Exception:  # noqa: BLE001 - a simulator fault must not take the bus off the line
+                self.stats.internal_errors += 1
+                log.exception("simulated bus: failed to handle %r; dropped it, still serving", event)
         return out
+
+    def _dispatch_one(self, event: p.Packet | p.Corrupt, t_s: float, line_baud: int | None) -> list[Transmission]:
+        if isinstance(event, p.Corrupt):
+            self.stats.corrupt_received += 1
+            replies = []
+            for s in self.servos:
+                if s.servo_id == event.servo_id and self._listening(s, t_s, line_baud):
+                    reply = s.refuse(event.servo_id, p.ErrorNumber.CRC, broadcast=False)
+                    if reply is not None:
+                        replies.append((s, reply))
+            return self._schedule(len(event.raw), [replies], t_s, line_baud)
+        if isinstance(event, p.Instruction):
+            self.stats.packets += 1
+            key = p.Inst(event.instruction).name if event.instruction in p.Inst._value2member_map_ else hex(event.instruction)
+            self.stats.by_instruction[key] = self.stats.by_instruction.get(key, 0) + 1
+            groups = self._execute(event, t_s, line_baud)
+            return self._schedule(len(event.encode()) if self.realtime else 0, groups, t_s, line_baud)
+        return []  # a status packet on the line is another servo's (or an echo): servos ignore it
 
     def _execute(self, packet: p.Instruction, t_s: float, line_baud: int | None) -> list[list]:
         """Run the instruction on every servo it reaches; reply groups in line order."""
@@ -284,12 +409,13 @@ class SimulatedBus:
                 if s.servo_id in listed:
                     s.handle(request, p.BROADCAST_ID, t_s)
             return []
-        groups = []
+        # A broadcast ping: each ID answers in its own time slot, servos sharing an ID in the same one.
+        by_id = {}
         for s in sorted(listeners, key=lambda s: s.servo_id):
             reply = s.handle(request, p.BROADCAST_ID, t_s)
             if reply is not None:
-                groups.append([(s, reply)])
-        return groups
+                by_id.setdefault(reply.servo_id, []).append((s, reply))
+        return list(by_id.values())
 
     def _schedule(self, instruction_bytes: int, groups: list[list], t_s: float,
                   line_baud: int | None) -> list[Transmission]:
@@ -320,12 +446,7 @@ class SimulatedBus:
                 continue
             if len(frames) > 1:
                 self.stats.collisions += 1
-                width = max(len(f) for _, f in frames)
-                merged = bytearray(b"\xff" * width)
-                for _, f in frames:
-                    for i, byte in enumerate(f):
-                        merged[i] &= byte
-                data, servo_id = bytes(merged), frames[0][0].servo_id
+                data, servo_id = collide([f for _, f in frames]), frames[0][0].servo_id
             else:
                 data, servo_id = frames[0][1], frames[0][0].servo_id
             if self.realtime:

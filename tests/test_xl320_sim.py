@@ -52,8 +52,8 @@ def u16(data: bytes) -> int:
 
 def wheel(bus, ids=(1, 2, 3, 4, 5, 6)):
     for i in ids:
-        assert one(bus, host.write(i, 11, b"\x01")).error == 0
-        assert one(bus, host.write(i, 24, b"\x01")).error == 0
+        assert one(bus, host.write(i, 11, b"\x01")).error_number == 0
+        assert one(bus, host.write(i, 24, b"\x01")).error_number == 0
 
 
 # --- identity and reads ---------------------------------------------------------------------
@@ -304,6 +304,12 @@ def test_overheat_raises_alert_and_shuts_down(clock):
     assert reply.alert and reply.params[4] & ct.HardwareError.OVERHEAT
     assert bus.servo(1).torque_enabled is False
     assert 30.0 < clock.t - 100.0 < 150.0  # a stalled XL-320 lasts about a minute and a half
+
+
+def test_low_voltage_sets_the_input_voltage_bit_0x04_at_once(clock):
+    bus = SimulatedBus(clock=clock, faults=[parse_fault("lowvolt@3=5.5")])
+    reply = one(bus, host.read(3, 50, 1))  # before any physics step
+    assert reply.alert and reply.params == b"\x04"
 
 
 def test_low_voltage_sets_the_input_voltage_bit_0x04_without_shutdown_by_default(clock):

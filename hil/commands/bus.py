@@ -2,6 +2,14 @@
 
 With ``--twin`` the servos drive the MuJoCo MiniRHex (``hil.twin``); with ``--power-socket`` a simulated
 INA chip in the same process reads the bus's supply voltage and total current.
+
+With ``--factory N`` the bus holds N factory-fresh XL-320s (ID 1, baud register 3 = 1 Mbps,
+return delay 250 = 500 us, joint mode, status return level 2), none plugged in. Each line
+``plug`` on standard input connects the next one and is answered ``PLUGGED <n>`` (n = 1..N) on
+standard output, after the ``BUS <path>`` line; ``plug K``, ``unplug [K]`` (``UNPLUGGED K``) and
+``ERROR <reason>`` as in ``hil.pty_server``. A servo answers 50 ms after it is plugged in; what it
+writes to its EEPROM (ID, baud rate, with torque off) persists, a servo at a baud rate other than
+the port's does not answer, and two servos sharing an ID garble each other's replies.
 """
 
 from __future__ import annotations
@@ -12,7 +20,7 @@ import math
 import signal
 import sys
 
-from shared.cli import CliError, non_negative_int, positive_float
+from shared.cli import CliError, non_negative_int, positive_float, positive_int
 
 log = logging.getLogger(__name__)
 
@@ -23,8 +31,23 @@ fault SPEC, repeatable: KIND[@IDS][=VALUE][+AFTER_S]
   silent[@IDS]       the servo hears and answers nothing (it keeps its last command)
   stuck[@IDS]        the output shaft is jammed (stall current, overload after ~1 s)
   lowvolt[@IDS]=V    supply of V volts (without @IDS: the whole bus)
-IDS: 'all' (default) or e.g. 3 or 1,4-6 (start-up IDs). +AFTER_S: start that many seconds
-after the bus starts. Examples: drop@3=0.2  silent@2+5  lowvolt=6.2  stuck@1,4"""
+IDS: 'all' (default) or e.g. 3 or 1,4-6 (start-up IDs; with --factory the servo numbers 1..N).
++AFTER_S: start that many seconds after the bus starts.
+Examples: drop@3=0.2  silent@2+5  lowvolt=6.2  stuck@1,4"""
+
+FACTORY_HELP = """\
+factory-fresh servos (--factory N): N XL-320s as they leave the factory: ID 1, baud rate
+register 3 (1 Mbps), return delay 250 (500 us), joint mode (control mode 2), status return
+level 2. None is plugged in at start. Control lines on standard input, each answered by one
+line on standard output (after the BUS line):
+  plug          -> PLUGGED <n>    connect the lowest-numbered servo not yet plugged in (1..N)
+  plug K        -> PLUGGED K      connect servo K
+  unplug [K]    -> UNPLUGGED K    disconnect servo K (default: the highest plugged in)
+  anything else -> ERROR <reason>
+A servo answers 50 ms after it is plugged in (it boots). ID and baud rate written with torque off
+persist (also across unplug/plug); a servo at another baud rate than the port's does not answer;
+two servos with the same ID answer together and garble each other's reply, so give them their
+IDs one at a time. Example: rhex-hil bus --pty --factory 6   then type: plug"""
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -32,11 +55,15 @@ def register(sub: argparse._SubParsersAction) -> None:
                        formatter_class=argparse.RawDescriptionHelpFormatter,
                        description="Create a pseudo-terminal, print 'BUS <path>' (flushed) as the first line, and "
                                    "answer Protocol 2.0 on it as the servos would, until SIGINT or SIGTERM.",
-                       epilog=FAULT_HELP + "\n\nTelemetry: see the docstring of hil/pty_server.py (JSON lines, "
+                       epilog=FAULT_HELP + "\n\n" + FACTORY_HELP
+                       + "\n\nTelemetry: see the docstring of hil/pty_server.py (JSON lines, "
                                            "t_s, mono_s, per servo angle_rad, speed_rad_s, goal_speed_raw, "
                                            "torque_enable, hardware_error_status, current_a ...).")
     p.add_argument("--pty", action="store_true", help="serve on a new pseudo-terminal (the transport)")
     p.add_argument("--ids", default="1-6", help="servo IDs on the bus (default 1-6)")
+    p.add_argument("--factory", type=positive_int, default=None, metavar="N",
+                   help="instead of --ids: N factory-fresh servos (all ID 1), none plugged in; "
+                        "a line 'plug' on standard input plugs in the next and prints 'PLUGGED <n>' (see below)")
     p.add_argument("--realtime", action="store_true",
                    help="release replies only after the packets' wire time at the servos' baud rate plus their "
                         "return delay")
@@ -95,6 +122,8 @@ def build_bus(args: argparse.Namespace):
         ids = parse_ids(args.ids)
     except ValueError as exc:
         raise CliError(f"--ids: {exc}") from None
+    if args.factory is not None:
+        ids = _factory_slots(args)
     try:
         faults = [parse_fault(spec) for spec in args.fault]
     except FaultSpecError as exc:
@@ -125,8 +154,26 @@ def build_bus(args: argparse.Namespace):
         raise CliError("--design, --robot-config and --no-hold go with --twin")
     world = default_world(ids, initial_angles_rad=angles, supply_v=args.supply_v,
                           load=LoadModel(inertia_kg_m2=args.load_inertia, coulomb_nm=args.load_friction))
+    if args.factory is not None:
+        return SimulatedBus.factory_fresh(args.factory, world=world, realtime=args.realtime, faults=faults,
+                                          seed=args.seed, supply_v=args.supply_v)
     return SimulatedBus(ids, world=world, realtime=args.realtime, faults=faults, seed=args.seed,
                         supply_v=args.supply_v, eeprom=eeprom)
+
+
+def _factory_slots(args: argparse.Namespace) -> tuple[int, ...]:
+    """The servo numbers of ``--factory N``; ``CliError`` for options that contradict factory settings."""
+    from hil.xl320_protocol import MAX_ID
+
+    clashing = [name for name, given in (("--ids", args.ids != "1-6"), ("--twin", args.twin),
+                                         ("--wheel", args.wheel),
+                                         ("--return-delay-us", args.return_delay_us is not None)) if given]
+    if clashing:
+        raise CliError(f"--factory starts the servos with the factory's settings: it does not go with "
+                       f"{', '.join(clashing)}")
+    if args.factory > MAX_ID:
+        raise CliError(f"--factory: at most {MAX_ID} servos, not {args.factory}")
+    return tuple(range(1, args.factory + 1))
 
 
 def _build_twin(args: argparse.Namespace, ids, faults, eeprom):
@@ -209,7 +256,7 @@ def run(args: argparse.Namespace) -> int:
         except OSError as exc:
             raise CliError(f"--telemetry: cannot write {args.telemetry!r}: {exc.strerror}") from None
     server = PtyBusServer(bus, telemetry=telemetry, telemetry_rate_hz=args.telemetry_rate,
-                          ignore_baud=args.ignore_baud)
+                          ignore_baud=args.ignore_baud, **_control_channel(args))
 
     def stop(signum, frame) -> None:
         server.request_stop()
@@ -239,6 +286,16 @@ def run(args: argparse.Namespace) -> int:
         if telemetry is not None and telemetry is not sys.stderr:
             telemetry.close()
     return 0
+
+
+def _control_channel(args: argparse.Namespace) -> dict:
+    """With ``--factory``: plug commands from standard input, answers on standard output."""
+    if args.factory is None:
+        return {}
+    try:
+        return {"control_in": sys.stdin.fileno(), "control_out": sys.stdout}
+    except (AttributeError, OSError, ValueError):
+        return {"control_out": sys.stdout}  # no standard input: the servos stay unplugged
 
 
 def _simulation_errors() -> tuple[type[BaseException], ...]:

@@ -1,9 +1,10 @@
 """``rhexsim://``: a simulated XL-320 bus inside this process, opened like any pyserial port.
 
-URL: ``rhexsim://[NAME][?ids=1-6][&realtime=1][&fault=SPEC]...[&seed=N][&supply_v=V]``.
+URL: ``rhexsim://[NAME][?ids=1-6][&realtime=1][&fault=SPEC]...[&seed=N][&supply_v=V][&factory=N]``.
 Ports opened with the same NAME share one bus (``register_bus``/``bus_named`` give tests the
 ``SimulatedBus`` object to inspect or to build with their own world); without a NAME each open
-makes a fresh bus. No threads: a write runs the bus at once, and replies become readable when the
+makes a fresh bus. ``factory=N`` (instead of ``ids``): N factory-fresh servos, all ID 1, none
+plugged in; plug them in with ``bus_named(NAME).plug()`` (``SimulatedBus.factory_fresh``). No threads: a write runs the bus at once, and replies become readable when the
 bus says their last byte has arrived (immediately unless ``realtime``). ``wait_readable(timeout)``
 lets a port class wait without spinning.
 """
@@ -53,7 +54,7 @@ def url_for(bus: SimulatedBus) -> str:
 def bus_from_query(query: str) -> SimulatedBus:
     """A new bus configured by a URL query string; ``ValueError`` names a bad option."""
     options = urllib.parse.parse_qs(query, keep_blank_values=True, strict_parsing=False)
-    known = {"ids", "realtime", "fault", "seed", "supply_v"}
+    known = {"ids", "realtime", "fault", "seed", "supply_v", "factory"}
     unknown = set(options) - known
     if unknown:
         raise ValueError(f"unknown rhexsim:// option(s) {', '.join(sorted(unknown))} (known: {', '.join(sorted(known))})")
@@ -70,6 +71,14 @@ def bus_from_query(query: str) -> SimulatedBus:
         kwargs["faults"] = [parse_fault(spec) for spec in options.get("fault", [])]
     except FaultSpecError as exc:
         raise ValueError(str(exc)) from None
+    if "factory" in options:
+        if "ids" in kwargs:
+            raise ValueError("factory=N and ids= exclude each other: factory-fresh servos all have ID 1")
+        try:
+            count = int(options["factory"][-1])
+        except ValueError:
+            raise ValueError(f"factory={options['factory'][-1]!r} is not a number of servos") from None
+        return SimulatedBus.factory_fresh(count, **kwargs)
     return SimulatedBus(**kwargs)
 
 
