@@ -1,4 +1,4 @@
-"""Protocol 2.0, the servo's side (``hil.xl320_protocol``): status vectors, request decoding, a parser that never raises."""
+"""Protocol 2.0, the servo's side (``hil.xl320_protocol``): status vectors, request decoding, a robust parser."""
 
 from __future__ import annotations
 
@@ -29,7 +29,8 @@ def test_decoded_ping_reply_gives_model_and_firmware():
 
 def test_a_stuffed_payload_decodes_to_the_original():
     data = bytes.fromhex("FF FF FD 01")
-    assert p.decode_frame(host.write(1, 30, data).encode()) == p.Instruction(1, p.Inst.WRITE, bytes.fromhex("1E 00") + data)
+    expected = p.Instruction(1, p.Inst.WRITE, bytes.fromhex("1E 00") + data)
+    assert p.decode_frame(host.write(1, 30, data).encode()) == expected
     assert p.decode_frame(p.status_bytes(2, 0, data)) == p.Status(2, 0, data)
 
 
