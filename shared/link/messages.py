@@ -11,7 +11,8 @@ version and the gait schema it speaks::
 
 ``re`` is null when the robot cannot tell which request it answers (a damaged frame). Requests:
 ``ping``, ``status``, ``push`` (body ``design``, ``force``), ``mode`` (body ``mode``: walk, stand or
-stop), ``trial_start`` (body ``walk``: whether to walk during the trial), ``trial_stop``.
+stop), ``trial_start`` (body ``walk``: whether to walk during the trial), ``trial_stop``, ``whegs``
+(body ``design``: a full design whose morphology is now fitted, ``source``: where it came from).
 
 Decoding goes through ``shared.json_limits``: deep nesting and numbers beyond the limits are
 ``malformed``, except inside a pushed design, where they are left (as markers) for the design
@@ -32,7 +33,9 @@ from shared.schema import SCHEMA_ID, Problem
 
 PROTOCOL = "rhex-link/1"
 
-REQUEST_TYPES = ("ping", "status", "push", "mode", "trial_start", "trial_stop")
+REQUEST_TYPES = ("ping", "status", "push", "mode", "trial_start", "trial_stop", "whegs")
+#: The longest ``source`` label a ``whegs`` request may carry (a design file's name).
+MAX_SOURCE_CHARS = 200
 MODES = ("walk", "stand", "stop")
 
 # Refusal reasons: a stable word for programs, a detail sentence for people.
@@ -204,7 +207,8 @@ def decode_request(data: bytes) -> Request:
 
 
 def _check_body(kind: str, body: dict[str, Any]) -> None:
-    allowed = {"push": {"design", "force"}, "mode": {"mode"}, "trial_start": {"walk"}}.get(kind, set())
+    allowed = {"push": {"design", "force"}, "mode": {"mode"}, "trial_start": {"walk"},
+               "whegs": {"design", "source"}}.get(kind, set())
     unknown = sorted(set(body) - allowed)
     if unknown:
         raise MessageError(MALFORMED, f"{kind} takes {sorted(allowed) or 'no fields'}; unknown: "
@@ -219,6 +223,12 @@ def _check_body(kind: str, body: dict[str, Any]) -> None:
             raise MessageError(MALFORMED, f"mode must be one of {', '.join(MODES)}, got {clip(repr(body.get('mode')), 60)}")
     elif kind == "trial_start" and not isinstance(body.get("walk", True), bool):
         raise MessageError(MALFORMED, "trial_start walk must be true or false")
+    elif kind == "whegs":
+        if "design" not in body:
+            raise MessageError(MALFORMED, "whegs needs a design (the one whose whegs are now fitted)")
+        source = body.get("source", "")
+        if not isinstance(source, str) or len(source) > MAX_SOURCE_CHARS:
+            raise MessageError(MALFORMED, f"whegs source must be a string of at most {MAX_SOURCE_CHARS} characters")
 
 
 def encode_ack(re: int | None, body: dict[str, Any]) -> bytes:
