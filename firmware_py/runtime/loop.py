@@ -47,8 +47,6 @@ FAULT_HISTORY = 20
 WORK_WINDOW = 2000
 #: Consecutive ticks without readable positions after which zero speeds are written each tick.
 BLIND_TICKS_BEFORE_ZERO = 2
-#: The window over which a leg's commanded and measured motion are compared (stall detection).
-LEG_STALL_S = 0.05
 #: Repeats of the same warning (a servo that does not answer) are logged at most this often.
 WARNING_INTERVAL_S = 5.0
 
@@ -71,8 +69,7 @@ class ControlLoop:
         self.timer = FixedRateTimer(config.rate_hz, clock, sleep)
         self.battery = BatteryMonitor(config.battery_min_v, config.battery_debounce_s)
         self.watchdog = StallWatchdog(config.stall_periods / config.rate_hz, self._watchdog_stop, clock)
-        self.leg_stall = LegStallDetector(len(self.ids), max(1, round(LEG_STALL_S * config.rate_hz)),
-                                          config.gains.full_speed_rad_s, config.gains.tick_s)
+        self.leg_stall = LegStallDetector(len(self.ids), config.gains.full_speed_rad_s, config.gains.tick_s)
         self.warnings = RateLimitedLog(log, WARNING_INTERVAL_S, clock)
         #: The link server's stats (``last_valid_request_s``) for the link watchdog; None without a link.
         self.link_stats: Any = None
@@ -194,7 +191,7 @@ class ControlLoop:
         stalled = self.leg_stall.update(self.commanded, readings)
         if stalled:
             names = ", ".join(self.servo_name(self.ids[i]) for i in stalled)
-            self.latch("stall", f"{names}: commanded to turn but not moving (stalled for {LEG_STALL_S * 1000:.0f} ms)", t)
+            self.latch("stall", f"{names}: commanded to turn but not moving", t)
             return
         ratios = self.controller.tick(t, readings)
         try:

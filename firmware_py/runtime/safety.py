@@ -148,55 +148,44 @@ class StallWatchdog:
 
 
 class LegStallDetector:
-    """Per leg: commanded motion without measured motion over a window of ticks (see the module docstring).
+    """Per leg: commanded motion without measured motion (see the module docstring).
 
-    Over the last ``window_ticks`` ticks, the motion the commands asked for (output ratio x
-    ``full_speed_rad_s`` x tick) is summed; a leg is stalled when that is at least
-    ``min_commanded_rad`` while its reading moved by at most ``max_motion_rad`` (about one and a
-    half steps of the 0.29 deg sensor). Measured on the digital twin walking the nominal gait, a
-    working leg asked for 5 deg or more in 50 ms moved at least 0.59 deg; a jammed one reads the
-    same value throughout. Inside its blind arc a leg cannot be seen to stop, so there the check is
-    the time blind: a leg whose commands since it went blind would have carried it across the arc
-    ``blind_factor`` times over is stalled (a slow motor on a sagging battery crosses it on 1.4 times
-    its commanded motion; a jammed leg is caught after about 0.5 s at the fast-phase speed).
+    Since the leg's reading last moved by more than ``max_motion_rad`` (about one and a half
+    steps of the 0.29 deg sensor), the motion its commands asked for (output ratio x
+    ``full_speed_rad_s`` x tick) is summed; at ``min_commanded_rad`` the leg is stalled. Measured on
+    the digital twin (nominal and the committed optimised designs, flat, rough, stairs and the 12
+    deg ramp, start-up included), a working leg was asked for at most 12.2 deg without moving (the
+    nominal robot pushing against the ramp); a jammed leg reads the same value throughout. Inside
+    its blind arc a leg cannot be seen to stop, so there the check is the time blind: a leg whose
+    commands since it went blind would have carried it across the arc ``blind_factor`` times over
+    is stalled (a slow motor on a sagging battery crosses it on 1.4 times its commanded motion).
     """
 
-    def __init__(self, legs: int, window_ticks: int, full_speed_rad_s: float, tick_s: float,
-                 min_commanded_rad: float = math.radians(5.0), max_motion_rad: float = math.radians(0.45),
+    def __init__(self, legs: int, full_speed_rad_s: float, tick_s: float,
+                 min_commanded_rad: float = math.radians(14.0), max_motion_rad: float = math.radians(0.45),
                  blind_arc_rad: float = DEAD_ZONE_HALF_WIDTH_RAD * 2.0, blind_factor: float = 2.5) -> None:
-        if window_ticks < 1:
-            raise ValueError(f"window_ticks must be at least 1, got {window_ticks}")
-        self.window_ticks = window_ticks
         self.rad_per_ratio = full_speed_rad_s * tick_s
         self.min_commanded_rad = min_commanded_rad
         self.max_motion_rad = max_motion_rad
         self.blind_limit_rad = blind_arc_rad * blind_factor
-        self._history: list[deque[tuple[float, float]]] = [deque(maxlen=window_ticks + 1) for _ in range(legs)]
-        self._blind_asked = [0.0] * legs
+        self._anchor: list[float | None] = [None] * legs
+        self._asked = [0.0] * legs
 
     def reset(self) -> None:
-        for history in self._history:
-            history.clear()
-        self._blind_asked = [0.0] * len(self._blind_asked)
+        self._anchor = [None] * len(self._anchor)
+        self._asked = [0.0] * len(self._asked)
 
     def update(self, commanded: list[float], readings: list[float | None]) -> list[int]:
         """Feed the ratios written last tick and the readings taken since; returns stalled leg indices."""
         stalled = []
+        anchors, asked = self._anchor, self._asked
         for i, (ratio, reading) in enumerate(zip(commanded, readings)):
-            history = self._history[i]
-            if reading is None:
-                history.clear()
-                self._blind_asked[i] += abs(ratio) * self.rad_per_ratio
-                if self._blind_asked[i] >= self.blind_limit_rad:
-                    stalled.append(i)
+            anchor = anchors[i]
+            if (reading is None) != (anchor is None) or (
+                    reading is not None and abs(wrap_angle(reading - anchor)) > self.max_motion_rad):
+                anchors[i], asked[i] = reading, 0.0  # it moved, or went into or out of the blind arc
                 continue
-            self._blind_asked[i] = 0.0
-            history.append((abs(ratio) * self.rad_per_ratio, reading))
-            if len(history) <= self.window_ticks:
-                continue
-            asked = sum(motion for motion, _ in history) - history[0][0]
-            if asked < self.min_commanded_rad:
-                continue
-            if abs(wrap_angle(reading - history[0][1])) <= self.max_motion_rad:
+            asked[i] += abs(ratio) * self.rad_per_ratio
+            if asked[i] >= (self.blind_limit_rad if reading is None else self.min_commanded_rad):
                 stalled.append(i)
         return stalled
