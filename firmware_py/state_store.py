@@ -1,4 +1,5 @@
-"""The robot's persistent state: the last accepted design and the link's replay counter mark, stored atomically.
+"""The robot's persistent state: the last accepted design, the installed whegs and the link's replay
+counter mark, stored atomically.
 
 Every write goes to a temporary file in the same directory, is flushed and fsynced, renamed over the
 old file (atomic on POSIX), and the directory is fsynced so the rename itself survives a power
@@ -8,6 +9,11 @@ cut. A reader therefore sees either the old file or the new one, never a mixture
 "design": {...}}``; the digest covers the design's canonical JSON, so a file damaged in a way that
 still parses is caught too. A missing store means nominal; a damaged one also means nominal, with a
 warning, and the damaged file is kept beside it (``design.json.damaged``) rather than overwritten.
+
+``whegs.json`` holds ``{"store": "rhex-whegs/1", "sha256": ..., "confirmed_at_unix": ..., "source": ...,
+"whegs": {...morphology...}}``: the whegs a laptop confirmed as fitted (``rhex-codesign whegs``). It
+overrides the config's ``[whegs]`` (the as-built default) until another confirmation; missing means
+the config's, damaged means the config's with a warning (the file kept as ``whegs.json.damaged``).
 
 ``link_counter.json`` holds ``{"reserved": N}``: every link counter the robot accepted is at or
 below N (``shared.link.auth.RobotAuth`` writes a new mark only when a counter passes the old one;
@@ -21,21 +27,33 @@ import hashlib
 import json
 import os
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from firmware_py.errors import RobotError
 from shared import durable, json_limits
 from shared.link.auth import MAX_COUNTER
-from shared.schema import Design, DesignError, design_from_dict, nominal_design
+from shared.schema import MORPHOLOGY_PARAMETERS, Design, DesignError, Morphology, design_from_dict, nominal_design
 
 STORE_ID = "rhex-state/1"
+WHEGS_STORE_ID = "rhex-whegs/1"
 DESIGN_FILE = "design.json"
+WHEGS_FILE = "whegs.json"
 COUNTER_FILE = "link_counter.json"
 
 
 class StateStoreError(RobotError, OSError):
     """The state directory cannot be created or written."""
+
+
+@dataclass(frozen=True)
+class WhegsRecord:
+    """Whegs a laptop confirmed as fitted: the morphology, where it came from, and when (Unix time)."""
+
+    whegs: Morphology
+    source: str
+    confirmed_at_unix: float
 
 
 def atomic_write(path: Path, data: bytes) -> None:
@@ -119,6 +137,71 @@ class StateStore:
             return design_from_dict(obj)
         except DesignError as exc:
             raise ValueError(str(exc)) from exc
+
+    # The installed whegs.
+
+    @property
+    def whegs_path(self) -> Path:
+        return self.directory / WHEGS_FILE
+
+    def save_whegs(self, whegs: Morphology, source: str, now_unix: float | None = None) -> WhegsRecord:
+        """Record ``whegs`` as fitted (atomically); the record written."""
+        record = WhegsRecord(whegs, source, time.time() if now_unix is None else now_unix)
+        obj = whegs.to_dict()
+        data = {"store": WHEGS_STORE_ID, "sha256": _digest(obj), "confirmed_at_unix": record.confirmed_at_unix,
+                "source": source, "whegs": obj}
+        atomic_write(self.whegs_path, (json.dumps(data, indent=2, allow_nan=False) + "\n").encode("utf-8"))
+        return record
+
+    def load_whegs(self) -> tuple[WhegsRecord | None, str | None]:
+        """(the confirmed whegs or None, warning or None); None means the config's ``[whegs]`` hold."""
+        path = self.whegs_path
+        try:
+            raw = path.read_bytes()
+        except FileNotFoundError:
+            return None, None
+        except OSError as exc:
+            return None, f"installed-whegs record {path} unreadable ({exc.strerror or exc}); using the config's [whegs]"
+        try:
+            return self._parse_whegs(raw), None
+        except ValueError as exc:
+            kept = path.with_name(path.name + ".damaged")
+            try:
+                os.replace(path, kept)
+                where = f"kept as {kept}"
+            except OSError:
+                where = "left in place"
+            return None, f"installed-whegs record {path} is damaged ({exc}); {where}; using the config's [whegs]"
+
+    @staticmethod
+    def _parse_whegs(raw: bytes) -> WhegsRecord:
+        try:
+            record = json_limits.loads(raw)
+        except json_limits.JsonLimitError as exc:
+            raise ValueError(f"not JSON within limits: {exc}") from exc
+        if not isinstance(record, dict) or record.get("store") != WHEGS_STORE_ID:
+            raise ValueError(f"not a {WHEGS_STORE_ID} record")
+        obj = record.get("whegs")
+        if not isinstance(obj, dict) or set(obj) != {p.name for p in MORPHOLOGY_PARAMETERS}:
+            raise ValueError("no whegs in the record")
+        try:
+            digest = _digest(obj)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"whegs not canonicalisable: {exc}") from exc
+        if digest != record.get("sha256"):
+            raise ValueError("checksum mismatch")
+        problems = []
+        for p in MORPHOLOGY_PARAMETERS:
+            value = obj[p.name]
+            if not json_limits.is_finite_number(value) or not p.lower <= value <= p.upper:
+                problems.append(f"{p.name} {value!r}")
+        if problems:
+            raise ValueError("out of range: " + ", ".join(problems))
+        source = record.get("source", "")
+        when = record.get("confirmed_at_unix")
+        return WhegsRecord(Morphology(**{p.name: float(obj[p.name]) for p in MORPHOLOGY_PARAMETERS}),
+                           source if isinstance(source, str) else "",
+                           float(when) if json_limits.is_finite_number(when) and 0 <= when < 1e11 else 0.0)
 
     # The link's replay counter (``shared.link.auth.CounterStore``).
 

@@ -6,6 +6,10 @@ whatever changes what the legs do is posted to the control loop (``ControlLoop.c
 answered once the loop has done it, so the loop never waits for the link. A request either takes
 effect and is acked, or is refused and has no effect: a push whose hand-over to the loop times out
 is withdrawn (it never runs), and one whose design cannot be stored is undone before the refusal.
+
+The installed whegs are the config's ``[whegs]`` (as built) until a laptop confirms new ones with a
+``whegs`` request; that record is stored (``StateStore.save_whegs``) before it is acked, so it
+survives restarts, and pushes are checked against it from then on.
 """
 
 from __future__ import annotations
@@ -17,13 +21,13 @@ from typing import Any
 
 from firmware_py.config import RobotConfig
 from firmware_py.errors import BusError, RobotError
-from firmware_py.runtime.acceptance import accept_design
+from firmware_py.runtime.acceptance import accept_design, accept_whegs
 from firmware_py.runtime.commands import CommandTimeout
 from firmware_py.runtime.loop import ControlLoop
 from shared.controller import Mode
 from shared.link import messages
 from shared.link.messages import Refusal, Request
-from shared.schema import Design
+from shared.schema import Design, Morphology
 from shared.version import VERSION
 
 log = logging.getLogger(__name__)
@@ -45,6 +49,8 @@ class RobotService:
         self.warnings = list(warnings or [])
         #: The link server's stats, for status; None without a link.
         self.link_stats: Any = None
+        #: (whegs, where they came from): replaced whole, so any thread reads a consistent pair.
+        self.installed_whegs: tuple[Morphology, dict[str, Any]] = self._load_whegs()
         self._handlers: dict[str, Callable[[Request], dict[str, Any]]] = {
             "ping": self._ping,
             "status": lambda request: self.status(),
@@ -52,6 +58,7 @@ class RobotService:
             "mode": self._mode,
             "trial_start": self._trial_start,
             "trial_stop": self._trial_stop,
+            "whegs": self._whegs,
         }
 
     def handle(self, request: Request) -> dict[str, Any]:
@@ -86,7 +93,7 @@ class RobotService:
 
     def _push(self, request: Request) -> dict[str, Any]:
         force = bool(request.body.get("force", False))
-        design = accept_design(request.body["design"], self.config.whegs, self.config.wheg_tolerance_mm, force)
+        design = accept_design(request.body["design"], self.installed_whegs[0], self.config.wheg_tolerance_mm, force)
         previous = self.loop.design
         result = self._post("gait", lambda t: self.loop.apply_gait(t, design))
         if self.store is not None:
@@ -101,6 +108,39 @@ class RobotService:
         if force and design.morphology is not None:
             result["forced"] = True
         return result
+
+    def _load_whegs(self) -> tuple[Morphology, dict[str, Any]]:
+        """The whegs confirmed over the link (state dir), else the config's ``[whegs]``."""
+        record = None
+        if self.store is not None:
+            record, warning = self.store.load_whegs()
+            if warning:
+                log.warning("%s", warning)
+                self.warnings.append(warning)
+        if record is not None:
+            return record.whegs, {"from": "confirmed", "source": record.source,
+                                  "confirmed_at_unix": record.confirmed_at_unix}
+        where = f"{self.config.source} [whegs]" if self.config.source is not None else "built-in defaults"
+        return self.config.whegs, {"from": "config", "source": where}
+
+    def _whegs(self, request: Request) -> dict[str, Any]:
+        whegs = accept_whegs(request.body["design"])
+        source = request.body.get("source") or "link"
+        if self.store is None:
+            origin = {"from": "confirmed", "source": source, "confirmed_at_unix": None, "stored": False}
+        else:
+            try:
+                record = self.store.save_whegs(whegs, source)
+            except (OSError, RobotError) as exc:
+                raise Refusal(messages.INTERNAL, f"the whegs could not be stored, so they were not recorded: {exc}") \
+                    from exc
+            origin = {"from": "confirmed", "source": record.source, "confirmed_at_unix": record.confirmed_at_unix}
+        previous = self.installed_whegs[0]
+        self.installed_whegs = (whegs, origin)
+        log.info("installed whegs now %s (was %s), confirmed from %s", _whegs_text(whegs), _whegs_text(previous),
+                 source)
+        return {"installed_whegs": whegs.to_dict(), "previous_whegs": previous.to_dict(), "whegs_source": origin,
+                "stored": self.store is not None}
 
     def _undo_push(self, previous: Design) -> None:
         try:
@@ -148,7 +188,8 @@ class RobotService:
             "last_switch": ({"clock_s": traj.switches[-1].t_s, "phase": traj.switches[-1].phase,
                              "gait": traj.switches[-1].gait.to_dict()} if traj.switches else None),
             "design": loop.design.to_dict(),
-            "installed_whegs": self.config.whegs.to_dict(),
+            "installed_whegs": self.installed_whegs[0].to_dict(),
+            "whegs_source": dict(self.installed_whegs[1]),
             "loop": loop.loop_stats(),
             "fault": loop.fault.to_dict() if loop.fault is not None else None,
             "faults": [f.to_dict() for f in loop.fault_history],
@@ -177,3 +218,8 @@ class RobotService:
             out.update(voltage_v=round(latest.voltage_v, 4), current_a=round(latest.current_a, 4),
                        power_w=round(latest.power_w, 4))
         return out
+
+
+def _whegs_text(whegs: Morphology) -> str:
+    return (f"front {whegs.front_wheg_length_mm:g} mm, back {whegs.back_wheg_length_mm:g} mm, "
+            f"thickness {whegs.wheg_thickness_mm:g} mm")
