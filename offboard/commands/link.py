@@ -1,4 +1,8 @@
-"""``rhex-codesign push | status | trial | mode | keygen``: talk to the robot over the link.
+"""``rhex-codesign push | whegs | status | trial | mode | keygen``: talk to the robot over the link.
+
+A push whose design has other whegs than those on the robot is refused with what differs and the
+one command that records the new whegs as fitted (``whegs``); ``status`` and ``trial`` print a
+short summary for people, ``--json`` the robot's object for scripts.
 
 Exit status: 0 once the robot acknowledged; 3 when it refused (its reason is printed); 4 when it
 did not answer in time; 2 for a mistake on this side (a bad design file, a missing key file, a
@@ -9,14 +13,20 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import sys
 import time
 from typing import Any
 
+from offboard.commands import link_text
 from shared.cli import CliError, positive_float
+
+log = logging.getLogger(__name__)
 
 EXIT_REFUSED = 3
 EXIT_TIMEOUT = 4
+#: A running trial logs its progress at most this often (seconds).
+TRIAL_PROGRESS_S = 2.0
 
 
 def _link_args(p: argparse.ArgumentParser, timeout_s: float = 2.0) -> None:
@@ -39,10 +49,22 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--force", action="store_true", help="accept a design whose whegs differ from the installed ones")
     p.set_defaults(func=run_push)
 
-    p = sub.add_parser("status", help="print the robot's state as JSON",
-                       description="Print the robot's state as JSON: mode, gait, loop rate reached, overruns, "
-                                   "faults, battery, energy counter.")
+    p = sub.add_parser("whegs", help="tell the robot that a design's whegs are now fitted",
+                       description="Record on the robot that the whegs of DESIGN (its morphology section) are the "
+                                   "ones now fitted. The robot stores it atomically in its state directory (it "
+                                   "survives restarts; the config's [whegs] stays the as-built default) and checks "
+                                   "pushes against it from then on. Authenticated like any push.")
+    p.add_argument("design", help="the design JSON file whose whegs were printed and fitted ('-' reads standard input)")
     _link_args(p)
+    p.add_argument("--json", action="store_true", help="print the robot's answer as JSON")
+    p.set_defaults(func=run_whegs)
+
+    p = sub.add_parser("status", help="print a summary of the robot's state (--json: all of it)",
+                       description="Print the robot's state: mode, gait, installed whegs, faults, battery, energy, "
+                                   "loop health, version and link authentication; --json prints the whole status "
+                                   "object (every servo, leg and counter).")
+    _link_args(p)
+    p.add_argument("--json", action="store_true", help="print the whole status as JSON")
     p.set_defaults(func=run_status)
 
     p = sub.add_parser("trial", help="run a power trial on the robot",
@@ -82,17 +104,22 @@ def _client(args: argparse.Namespace) -> Any:
         raise CliError(str(exc)) from exc
 
 
-def _call(args: argparse.Namespace, fn: Any) -> Any:
-    """Run ``fn(client)``, turning refusals and timeouts into one line and their exit status."""
+def _call(args: argparse.Namespace, fn: Any, refused: Any = None) -> Any:
+    """Run ``fn(client)``, turning refusals and timeouts into one line and their exit status;
+    ``refused(exc)`` may give the line of a refusal (None: the default)."""
     from shared.link.errors import LinkTimeoutError, RefusedError, TransportError
+    from shared.link.peer import NotALinkError
 
     client = _client(args)
     try:
         return fn(client)
     except RefusedError as exc:
-        raise CliError(str(exc), EXIT_REFUSED) from exc
+        text = refused(exc) if refused is not None else None
+        raise CliError(text or str(exc), EXIT_REFUSED) from exc
     except LinkTimeoutError as exc:
         raise CliError(str(exc), EXIT_TIMEOUT) from exc
+    except NotALinkError as exc:
+        raise CliError(f"{exc}; --link takes the path 'rhex-robot run' printed (LINK ...)") from exc
     except TransportError as exc:
         raise CliError(str(exc)) from exc
     finally:
@@ -104,16 +131,53 @@ def _print_json(obj: Any) -> None:
     sys.stdout.flush()
 
 
+def _link_args_text(args: argparse.Namespace) -> str:
+    """The link options as typed again in a suggested command."""
+    text = f"--link {args.link}"
+    if args.key:
+        text += f" --key {args.key}"
+    if args.baud != 115200:
+        text += f" --baud {args.baud}"
+    return text
+
+
 def run_push(args: argparse.Namespace) -> int:
     from shared.design_io import read_design_arg
+    from shared.link import messages
 
     design = read_design_arg(args.design)
-    _print_json(_call(args, lambda c: c.push(design, force=args.force)))
+
+    def refused(exc: Any) -> str | None:
+        if exc.reason != messages.MORPHOLOGY_MISMATCH:
+            return None
+        return link_text.whegs_changed_hint(exc.detail, args.design, _link_args_text(args))
+
+    _print_json(_call(args, lambda c: c.push(design, force=args.force), refused))
+    return 0
+
+
+def run_whegs(args: argparse.Namespace) -> int:
+    from shared.design_io import read_design_arg
+    from shared.link.messages import MAX_SOURCE_CHARS, clip
+
+    design = read_design_arg(args.design, require_morphology=True)
+    source = clip("<stdin>" if args.design == "-" else args.design, MAX_SOURCE_CHARS)
+    result = _call(args, lambda c: c.request("whegs", {"design": design.to_dict(), "source": source}))
+    if args.json:
+        _print_json(result)
+        return 0
+    print(f"installed whegs: {link_text.whegs_text(result.get('installed_whegs'))} "
+          f"(were {link_text.whegs_text(result.get('previous_whegs'))})"
+          f"{'' if result.get('stored', True) else '; not stored: the robot runs without a state directory'}")
     return 0
 
 
 def run_status(args: argparse.Namespace) -> int:
-    _print_json(_call(args, lambda c: c.status()))
+    status = _call(args, lambda c: c.status())
+    if args.json:
+        _print_json(status)
+    else:
+        print(link_text.status_summary(status))
     return 0
 
 
@@ -125,8 +189,9 @@ def run_mode(args: argparse.Namespace) -> int:
 def run_trial(args: argparse.Namespace) -> int:
     def trial(client: Any) -> dict[str, Any]:
         client.trial_start(walk=not args.no_walk)
+        log.info("trial: %s for %g s", "walking" if not args.no_walk else "measuring", args.seconds)
         try:
-            time.sleep(args.seconds)
+            _wait_with_progress(client, args.seconds)
         finally:
             # Stop even on Ctrl-C, so the robot does not walk on with a trial open.
             result = client.trial_stop()
@@ -135,20 +200,43 @@ def run_trial(args: argparse.Namespace) -> int:
     result = _call(args, trial)
     if args.distance_m is not None:
         energy = result.get("energy_j")
+        duration = result.get("duration_s")
         result["distance_m"] = args.distance_m
         if isinstance(energy, (int, float)) and energy > 0:
             result["efficiency_m_per_j"] = args.distance_m / energy
         else:
             result["efficiency_m_per_j"] = None
+        if isinstance(duration, (int, float)) and duration > 0:
+            result["speed_m_per_s"] = args.distance_m / duration
     if args.json:
         _print_json(result)
         return 0
-    for key in ("energy_j", "duration_s", "mean_power_w", "distance_m", "efficiency_m_per_j", "samples",
-                "missed_samples", "lost_s"):
-        if key in result:
-            value = result[key]
-            print(f"{key}: {value:.6g}" if isinstance(value, float) else f"{key}: {value}")
+    print(link_text.trial_text(result))
     return 0
+
+
+def _wait_with_progress(client: Any, seconds: float) -> None:
+    """Sleep out the trial, logging the time elapsed and the power drawn now every ``TRIAL_PROGRESS_S``
+    (INFO only: one status request each)."""
+    from shared.link.errors import LinkError
+
+    start = time.monotonic()
+    end = start + seconds
+    while True:
+        now = time.monotonic()
+        if now >= end:
+            return
+        time.sleep(min(TRIAL_PROGRESS_S, end - now))
+        if time.monotonic() >= end or not log.isEnabledFor(logging.INFO):
+            continue
+        power = ""
+        try:
+            status = client.status()
+            watts = (status.get("energy") or {}).get("power_w")
+            power = f", mode {status.get('mode')}" + (f", {watts:.2f} W now" if isinstance(watts, (int, float)) else "")
+        except LinkError as exc:
+            power = f" (status unavailable: {exc})"
+        log.info("trial: %.0f of %g s%s", time.monotonic() - start, seconds, power)
 
 
 def run_keygen(args: argparse.Namespace) -> int:

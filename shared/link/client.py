@@ -12,6 +12,10 @@ refusal (anyone on the wire can forge one) never moves the counter and never pre
 robot's authenticated answer. It is reported only when nothing authenticated came before the
 timeout (the robot could not verify the request: a wrong key); a plain ``bad_frame`` refusal
 makes the laptop send again sooner, which is harmless.
+
+Until the first frame decodes, ``shared.link.peer.PeerCheck`` watches what comes back: a port that
+answers with servo packets or streams bytes that are never frames raises ``NotALinkError`` at
+once, without sending again (the port may be another program's: the servo bus).
 """
 
 from __future__ import annotations
@@ -26,6 +30,7 @@ from shared.link.auth import ClientAuth, load_key
 from shared.link.errors import AuthError, FrameError, LinkTimeoutError, MessageError, RefusedError
 from shared.link.framing import DELIMITER, FrameDecoder, encode_frame
 from shared.link.messages import Request
+from shared.link.peer import NotALinkError, PeerCheck
 from shared.link.transport import DEFAULT_BAUD, Transport, open_transport
 from shared.schema import Design
 
@@ -40,6 +45,7 @@ class LinkClient:
         self.timeout_s = timeout_s
         self.attempts = max(1, attempts)
         self._decoder = FrameDecoder()
+        self._peer = PeerCheck()
         self._next_id = secrets.randbelow(2**31)
         transport.discard_input()
 
@@ -107,6 +113,11 @@ class LinkClient:
         raise LinkTimeoutError(f"no reply to {kind} from the robot over {self.transport.description} "
                                f"within {self.timeout_s:g} s x {self.attempts} attempts{extra}")
 
+    def _check_peer(self, waited_out: bool = False) -> None:
+        verdict = self._peer.verdict(waited_out)
+        if verdict is not None:
+            raise NotALinkError(f"{self.transport.description} is not a robot link: {verdict}")
+
     def _await(self, rid: int, counter: int, notes: list[str]) -> tuple[messages.Reply, bool] | None:
         """(the reply to request ``rid``, authenticated); None to send again (timeout, or the robot
         saw a damaged frame). With a key, a plain refusal is held back until the deadline in case
@@ -116,8 +127,14 @@ class LinkClient:
         while True:
             remaining = deadline - time.monotonic()
             if remaining <= 0:
+                if held is None:
+                    self._check_peer(waited_out=True)
                 return (held, False) if held is not None else None
-            for item in self._decoder.feed(self.transport.read(min(remaining, 0.1))):
+            data = self.transport.read(min(remaining, 0.1))
+            items = self._decoder.feed(data)
+            self._peer.feed(data, sum(1 for item in items if not isinstance(item, FrameError)))
+            self._check_peer()
+            for item in items:
                 if isinstance(item, FrameError):
                     notes.append(f"damaged reply dropped: {item}")
                     continue

@@ -11,7 +11,10 @@ The only layer of the link that touches the OS. Chosen by URL (``open_transport`
   frame delimiter, so the damaged link frame fails its CRC alone and the next one decodes; a
   repeated sequence number (a duplicate) is dropped. Other query fields go to ``can.Bus``.
 * anything else: a pyserial port or URL: ``/dev/ttyUSB0``, a pty path, ``socket://host:port``,
-  ``loop://``, at ``baud`` (115200 by default, a telemetry radio's usual rate).
+  ``loop://``, at ``baud`` (115200 by default, a telemetry radio's usual rate). A device is opened
+  exclusively (``flock``), so a laptop pointed at a port another program holds (the servo bus the
+  runtime drives) is refused before it touches the port's settings: the baud rate of a tty is
+  shared by everyone who has it open, and changing it would silence the servos for the runtime.
 
 pyserial and python-can are imported only when a transport of theirs is opened.
 """
@@ -71,9 +74,13 @@ class SerialTransport(Transport):
         except ImportError as exc:
             raise TransportError("the serial link needs pyserial: pip install 'rhex-codesign[robot]'") from exc
         self._serial_error = serial.SerialException
+        options = {} if "://" in url else {"exclusive": True}
         try:
-            self._port = serial.serial_for_url(url, baudrate=baud, timeout=_READ_SLICE_S, write_timeout=2.0)
+            self._port = serial.serial_for_url(url, baudrate=baud, timeout=_READ_SLICE_S, write_timeout=2.0, **options)
         except (serial.SerialException, OSError, ValueError) as exc:
+            if getattr(exc, "errno", None) in (errno.EAGAIN, errno.EWOULDBLOCK):
+                raise TransportError(f"cannot open link port {url!r}: another program holds it (the robot runtime on "
+                                     "its servo bus, or another laptop command); left untouched") from exc
             raise TransportError(f"cannot open link port {url!r}: {exc}") from exc
         self.description = f"serial {url} at {baud} baud"
 
