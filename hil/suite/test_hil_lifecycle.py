@@ -93,8 +93,10 @@ def test_faults_stop_the_legs_and_the_runtime_keeps_answering(faulty_hardware, t
         assert all(s["goal_speed_raw"] in (0, 1024) and s["torque_enable"] == 0 for s in last.values())
         refused = bot.codesign("mode", "walk")
         assert refused.returncode == 3 and "still below" in refused.stderr
-        result = bot.codesign("status")
+        result = bot.codesign("status", "--json")
         assert result.returncode == 0 and json.loads(result.stdout)["fault"]["kind"] == "battery"
+        summary = bot.codesign("status")
+        assert summary.returncode == 0 and "fault     battery:" in summary.stdout
     finally:
         bot.service.stop()
 

@@ -92,7 +92,8 @@ def test_design_for_other_whegs_is_refused_unless_forced(robot, tmp_path):
     path.write_text(json.dumps(design))
     refused = robot.codesign("push", str(path))
     assert refused.returncode == 3
-    assert "morphology_mismatch" in refused.stderr and "front_wheg_length_mm" in refused.stderr
+    assert "other whegs are installed: front 58 -> 75 mm" in refused.stderr
+    assert f"rhex-codesign whegs {path}" in refused.stderr and refused.stderr.count("\n") == 1
     forced = robot.codesign("push", str(path), "--force")
     assert forced.returncode == 0, forced.stderr
     assert json.loads(forced.stdout)["forced"] is True

@@ -32,7 +32,7 @@ def _settled_walking(robot):
 
 
 def test_status_reports_mode_gait_loop_faults_battery_and_energy(robot, hardware):
-    result = robot.codesign("status")
+    result = robot.codesign("status", "--json")
     assert result.returncode == 0, result.stderr
     status = json.loads(result.stdout)
     for key in ("mode", "gait", "loop", "fault", "faults", "battery", "energy"):
