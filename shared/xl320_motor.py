@@ -1,15 +1,31 @@
-"""A DC-motor model of the XL-320 in wheel mode, from its datasheet, shared by every simulator.
+"""A DC-motor model of the XL-320 in wheel mode that reproduces its datasheet, shared by every simulator.
 
 In wheel mode the moving-speed value is an output ratio u in [-1, 1] (effectively a PWM duty), not
-a closed-loop speed. The motor then behaves as a DC motor driven at u * V: output torque falls
-linearly from u * stall torque at zero speed to zero at u * no-load speed, and both scale with the
-supply voltage. Current follows torque (I = tau / K_t), the winding resistance comes from the stall
-current (R = V_rated / I_stall), and the supply power of one servo is I * (I R + K_e omega), never
-negative: the XL-320's driver does not return energy to the battery.
+a closed-loop speed. The motor is then a DC motor driven at u * V through the 238:1 gearbox, all
+referred to the output shaft (SI units):
 
-All quantities are at the output shaft (after the 238:1 gearbox), in SI units. The simulated servo
-bus (``hil``) and the MuJoCo model (``offboard``) use these functions, so both spend the same
-energy for the same motion.
+    winding current   I   = (u V - K_e omega) / R
+    drive torque      tau = K_t I                 (electromagnetic, before gear friction)
+    output torque         = tau - tau_c sign(omega) - b omega
+    supply current        = u I + I_idle          (the H-bridge draws u I from the battery)
+    supply power          = max(0, I (I R + K_e omega)) + I_idle V   (= u V I: no regeneration)
+
+``MotorSpec``'s fields are the datasheet's four points at the rated voltage (ROBOTIS XL-320 e-manual:
+stall torque 0.39 N m at 7.4 V and 1.1 A; no-load speed 114 rpm at 7.4 V and 0.18 A) plus what the
+datasheet does not give: the idle electronics' current, the viscous share of the gear friction,
+the reflected rotor inertia. The motor constants follow from them (``MotorSpec`` properties):
+
+- R = V / (I_stall - I_idle): at stall the winding takes the whole voltage;
+- K_e = (V - R I_nl,w) / omega_nl with I_nl,w = I_nl - I_idle: at no load the back-EMF takes the rest;
+- tau_c, K_t: at no load the drive torque is all friction, K_t I_nl,w = tau_c + b omega_nl, and at
+  stall the output gets the drive torque less the Coulomb part, K_t I_stall,w - tau_c = tau_stall.
+
+So the model's stall torque, stall current, no-load speed and no-load current are the datasheet's
+(``datasheet_points``; a test pins each). K_t / K_e (about 0.8) is the gearbox's efficiency under
+load; the Coulomb friction (about 0.065 N m) is what the 0.17 A of no-load winding current turns.
+
+The simulated servo bus (``hil``) and the MuJoCo model (``offboard``) use these functions, so both
+spend the same energy for the same motion. Pure Python: the robot imports ``shared``.
 """
 
 from __future__ import annotations
@@ -19,49 +35,113 @@ import math
 from dataclasses import dataclass
 
 RPM = 2.0 * math.pi / 60.0
+#: ROBOTIS's rule for stable continuous operation: loads of at most a fifth of the stall torque.
+CONTINUOUS_TORQUE_FRACTION = 0.2
+
+
+class MotorSpecError(ValueError):
+    """Motor constants that no DC motor with non-negative friction can have."""
 
 
 @dataclass(frozen=True)
 class MotorSpec:
-    """XL-320 datasheet values at the rated voltage, plus the friction and idle draw we assume."""
+    """XL-320 datasheet points at the rated voltage plus the assumptions the datasheet leaves open.
+
+    Every field is a constant a calibration may override (``dataclasses.replace``); the motor
+    constants (R, K_t, K_e, Coulomb friction) are derived from them.
+    """
 
     rated_voltage_v: float = 7.4
     stall_torque_nm: float = 0.39
-    no_load_speed_rad_s: float = 114.0 * RPM
     stall_current_a: float = 1.1
-    gear_ratio: float = 238.0
-    # Gear friction at the output, not in the datasheet: a Coulomb part and a viscous part chosen
-    # so that the no-load speed loses a few percent (the datasheet's no-load figure includes it).
-    coulomb_friction_nm: float = 0.01
+    no_load_speed_rad_s: float = 114.0 * RPM
+    no_load_current_a: float = 0.18
+    # Quiescent draw of one servo's electronics (MCU, driver, LED off): not in the datasheet, an
+    # assumption; the datasheet's currents include it.
+    idle_current_a: float = 0.01
+    # The share of the no-load friction that grows with speed (an assumption: plastic spur gears
+    # and brushes are mostly Coulomb); the rest is Coulomb friction, derived.
     viscous_friction_nm_s: float = 0.0005
+    gear_ratio: float = 238.0
     # Reflected rotor inertia at the output (rotor about 1e-8 kg m^2 times 238^2), an estimate.
     output_inertia_kg_m2: float = 6e-4
-    # Quiescent draw of one servo's electronics (MCU, driver, LED off); an assumption, not measured.
-    idle_current_a: float = 0.01
 
-    @property
+    def __post_init__(self) -> None:
+        for name in ("rated_voltage_v", "stall_torque_nm", "stall_current_a", "no_load_speed_rad_s",
+                     "no_load_current_a", "gear_ratio", "output_inertia_kg_m2"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not (value > 0 and math.isfinite(value)):
+                raise MotorSpecError(f"motor {name} must be a positive finite number, got {value!r}")
+        for name in ("idle_current_a", "viscous_friction_nm_s"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not (value >= 0 and math.isfinite(value)):
+                raise MotorSpecError(f"motor {name} must be a non-negative finite number, got {value!r}")
+        if not self.idle_current_a < self.no_load_current_a < self.stall_current_a:
+            raise MotorSpecError("motor currents must satisfy idle < no-load < stall, got "
+                                 f"{self.idle_current_a!r} / {self.no_load_current_a!r} / {self.stall_current_a!r} A")
+        if self.viscous_friction_nm_s * self.no_load_speed_rad_s >= self.stall_torque_nm:
+            raise MotorSpecError("motor viscous_friction_nm_s is too large: the viscous friction at no-load speed "
+                                 "would exceed the stall torque")
+        if self.coulomb_friction_nm < 0.0:
+            raise MotorSpecError(f"motor viscous_friction_nm_s = {self.viscous_friction_nm_s!r} N m s is more than the "
+                                 "no-load current can turn (the Coulomb friction would be negative)")
+
+    # The motor constants, derived from the datasheet points (see the module docstring).
+
+    @functools.cached_property
+    def _stall_winding_current_a(self) -> float:
+        return self.stall_current_a - self.idle_current_a
+
+    @functools.cached_property
+    def _no_load_winding_current_a(self) -> float:
+        return self.no_load_current_a - self.idle_current_a
+
+    @functools.cached_property
     def winding_resistance_ohm(self) -> float:
-        return self.rated_voltage_v / self.stall_current_a
+        return self.rated_voltage_v / self._stall_winding_current_a
 
-    @property
-    def torque_constant_nm_per_a(self) -> float:
-        return self.stall_torque_nm / self.stall_current_a
-
-    @property
+    @functools.cached_property
     def back_emf_v_s_per_rad(self) -> float:
-        return self.rated_voltage_v / self.no_load_speed_rad_s
+        return (self.rated_voltage_v - self.winding_resistance_ohm * self._no_load_winding_current_a
+                ) / self.no_load_speed_rad_s
+
+    @functools.cached_property
+    def torque_constant_nm_per_a(self) -> float:
+        return ((self.stall_torque_nm - self.viscous_friction_nm_s * self.no_load_speed_rad_s)
+                / (self._stall_winding_current_a - self._no_load_winding_current_a))
+
+    @functools.cached_property
+    def coulomb_friction_nm(self) -> float:
+        """Gear and brush friction at the output that does not grow with speed (N m)."""
+        return (self.torque_constant_nm_per_a * self._no_load_winding_current_a
+                - self.viscous_friction_nm_s * self.no_load_speed_rad_s)
+
+    @property
+    def gear_efficiency(self) -> float:
+        """K_t / K_e: the share of the electrical torque that reaches the output under load."""
+        return self.torque_constant_nm_per_a / self.back_emf_v_s_per_rad
 
     @property
     def damping_nm_s_per_rad(self) -> float:
-        """Slope of the torque-speed line (stall torque over no-load speed), voltage independent."""
-        return self.stall_torque_nm / self.no_load_speed_rad_s
+        """Slope of the drive torque against speed (K_t K_e / R), voltage independent."""
+        return self.torque_constant_nm_per_a * self.back_emf_v_s_per_rad / self.winding_resistance_ohm
+
+    @property
+    def continuous_torque_nm(self) -> float:
+        """ROBOTIS's continuous rating: a fifth of the stall torque."""
+        return CONTINUOUS_TORQUE_FRACTION * self.stall_torque_nm
+
+    def drive_gain_nm(self, supply_v: float) -> float:
+        """Drive torque per unit of command ratio at zero speed (K_t V / R)."""
+        return self.torque_constant_nm_per_a * supply_v / self.winding_resistance_ohm
 
     @functools.cached_property
     def group_constants(self) -> tuple[float, float, float, float, float, float]:
-        """(stall torque per volt, damping, K_t, R, K_e, idle current): what ``servo_group_powers``
+        """(drive gain per volt, damping, K_t, R, K_e, idle current): what ``servo_group_powers``
         needs, worked out once per spec (hashing the spec for a cache cost as much as the sums)."""
-        return (self.stall_torque_nm / self.rated_voltage_v, self.damping_nm_s_per_rad, self.torque_constant_nm_per_a,
-                self.winding_resistance_ohm, self.back_emf_v_s_per_rad, self.idle_current_a)
+        return (self.torque_constant_nm_per_a / self.winding_resistance_ohm, self.damping_nm_s_per_rad,
+                self.torque_constant_nm_per_a, self.winding_resistance_ohm, self.back_emf_v_s_per_rad,
+                self.idle_current_a)
 
 
 XL320 = MotorSpec()
@@ -74,12 +154,9 @@ def clamp_ratio(command_ratio: float) -> float:
 
 
 def drive_torque(command_ratio: float, speed_rad_s: float, supply_v: float, spec: MotorSpec = XL320) -> float:
-    """Electromagnetic torque at the output (N m) before gear friction.
-
-    tau = u * tau_stall(V) - (tau_stall / omega_no_load) * omega, with tau_stall(V) proportional to V.
-    """
+    """Electromagnetic torque at the output (N m) before gear friction: K_t (u V - K_e omega) / R."""
     u = clamp_ratio(command_ratio)
-    return spec.stall_torque_nm * (u * supply_v / spec.rated_voltage_v) - spec.damping_nm_s_per_rad * speed_rad_s
+    return spec.drive_gain_nm(supply_v) * u - spec.damping_nm_s_per_rad * speed_rad_s
 
 
 def friction_torque(speed_rad_s: float, spec: MotorSpec = XL320) -> float:
@@ -87,6 +164,18 @@ def friction_torque(speed_rad_s: float, spec: MotorSpec = XL320) -> float:
     if speed_rad_s == 0.0:
         return 0.0
     return -math.copysign(spec.coulomb_friction_nm, speed_rad_s) - spec.viscous_friction_nm_s * speed_rad_s
+
+
+def output_torque(command_ratio: float, speed_rad_s: float, supply_v: float, spec: MotorSpec = XL320) -> float:
+    """Torque the output shaft delivers to its load (N m): the drive torque less gear friction.
+
+    At rest the static friction holds back up to the Coulomb torque (the load gets what is left).
+    """
+    tau = drive_torque(command_ratio, speed_rad_s, supply_v, spec)
+    if speed_rad_s != 0.0:
+        return tau + friction_torque(speed_rad_s, spec)
+    excess = abs(tau) - spec.coulomb_friction_nm
+    return math.copysign(excess, tau) if excess > 0.0 else 0.0
 
 
 def winding_current(drive_torque_nm: float, spec: MotorSpec = XL320) -> float:
@@ -110,19 +199,47 @@ def supply_current(drive_torque_nm: float, speed_rad_s: float, supply_v: float, 
     return (supply_power(drive_torque_nm, speed_rad_s, spec) + idle_power(supply_v, spec)) / supply_v
 
 
+def free_running_speed(command_ratio: float, supply_v: float, spec: MotorSpec = XL320) -> float:
+    """Steady speed (rad/s, >= 0 for u >= 0) of an unloaded output at a constant command: where the
+    drive torque meets the gear friction (0 if the drive cannot overcome the Coulomb part)."""
+    u = clamp_ratio(command_ratio)
+    push = abs(spec.drive_gain_nm(supply_v) * u) - spec.coulomb_friction_nm
+    if push <= 0.0:
+        return 0.0
+    return math.copysign(push / (spec.damping_nm_s_per_rad + spec.viscous_friction_nm_s), u)
+
+
+def datasheet_points(spec: MotorSpec = XL320, supply_v: float | None = None) -> dict[str, float]:
+    """What the model gives for the datasheet's four figures at ``supply_v`` (default: rated):
+    stall torque (N m) and supply current (A), no-load speed (rad/s) and supply current (A)."""
+    v = spec.rated_voltage_v if supply_v is None else supply_v
+    stall_drive = drive_torque(1.0, 0.0, v, spec)
+    omega = free_running_speed(1.0, v, spec)
+    free_drive = drive_torque(1.0, omega, v, spec)
+    return {
+        "stall_torque_nm": output_torque(1.0, 0.0, v, spec),
+        "stall_current_a": supply_current(stall_drive, 0.0, v, spec),
+        "no_load_speed_rad_s": omega,
+        "no_load_current_a": supply_current(free_drive, omega, v, spec),
+    }
+
+
 def servo_group_powers(command_ratios: list[float], speeds_rad_s: list[float], supply_v: float,
                        torque_enabled: list[bool] | None = None,
-                       spec: MotorSpec = XL320) -> tuple[float, float, float]:
-    """Summed over a group of servos: (supply W with idle draw, mechanical W, signed W).
+                       spec: MotorSpec = XL320) -> tuple[float, float, float, float]:
+    """Summed over a group of servos: (supply W with idle draw, mechanical W, signed W), and the
+    largest output (load) torque magnitude of any servo (N m).
 
-    The same model as ``drive_torque`` + ``supply_power`` + ``idle_power`` per servo, in one call
-    for a simulator's hot loop; mechanical sums max(0, tau * omega) per servo, signed sums tau *
-    omega. A servo with torque disabled drives nothing (and draws only its idle current).
+    The same model as ``drive_torque`` + ``supply_power`` + ``idle_power`` (+ ``output_torque``)
+    per servo, in one call for a simulator's hot loop; mechanical sums max(0, tau * omega) per
+    servo, signed sums tau * omega (tau the drive torque). A servo with torque disabled drives
+    nothing (and draws only its idle current).
     """
-    stall_per_volt, slope, kt, r, ke, idle_a = spec.group_constants
-    gain = stall_per_volt * supply_v
+    gain_per_volt, slope, kt, r, ke, idle_a = spec.group_constants
+    coulomb, viscous = spec.coulomb_friction_nm, spec.viscous_friction_nm_s
+    gain = gain_per_volt * supply_v
     electrical = len(command_ratios) * idle_a * supply_v
-    mechanical = signed = 0.0
+    mechanical = signed = peak = 0.0
     if torque_enabled is not None and not all(torque_enabled):
         command_ratios = [u if on else 0.0 for u, on in zip(command_ratios, torque_enabled)]
         slopes = [slope if on else 0.0 for on in torque_enabled]
@@ -139,4 +256,9 @@ def servo_group_powers(command_ratios: list[float], speeds_rad_s: list[float], s
         signed += p
         if p > 0.0:
             mechanical += p
-    return electrical, mechanical, signed
+        # output_torque, inlined: the drive torque less the gear friction
+        load = abs(tau - coulomb - viscous * w) if w > 0.0 else abs(tau + coulomb - viscous * w) if w < 0.0 \
+            else max(0.0, abs(tau) - coulomb)
+        if load > peak:
+            peak = load
+    return electrical, mechanical, signed, peak

@@ -59,21 +59,23 @@ def test_blind_sensor_entered_backwards_recovers_backwards():
     assert ratio < 0 and state.recovering == -1
 
 
-def test_motor_torque_falls_linearly_from_stall_to_no_load():
+def test_motor_drive_torque_falls_linearly_with_speed_and_scales_with_command_and_voltage():
     v = XL320.rated_voltage_v
-    assert drive_torque(1.0, 0.0, v) == pytest.approx(0.39)
-    assert drive_torque(1.0, XL320.no_load_speed_rad_s, v) == pytest.approx(0.0, abs=1e-12)
-    assert drive_torque(1.0, 0.5 * XL320.no_load_speed_rad_s, v) == pytest.approx(0.195)
-    assert drive_torque(0.5, 0.0, v) == pytest.approx(0.195)
-    assert drive_torque(1.0, 0.0, v / 2) == pytest.approx(0.195)
+    stall = drive_torque(1.0, 0.0, v)
+    # The drive torque at stall is the datasheet's 0.39 N m plus the Coulomb friction it overcomes.
+    assert stall == pytest.approx(0.39 + XL320.coulomb_friction_nm)
+    w = XL320.no_load_speed_rad_s
+    assert drive_torque(1.0, 0.5 * w, v) == pytest.approx(0.5 * (stall + drive_torque(1.0, w, v)))
+    assert drive_torque(0.5, 0.0, v) == pytest.approx(0.5 * stall)
+    assert drive_torque(1.0, 0.0, v / 2) == pytest.approx(0.5 * stall)
     assert drive_torque(float("nan"), 0.0, v) == 0.0
 
 
-def test_stall_draws_stall_current_and_full_power():
+def test_stall_draws_the_stall_winding_current_and_full_power():
     v = XL320.rated_voltage_v
     tau = drive_torque(1.0, 0.0, v)
-    assert winding_current(tau) == pytest.approx(1.1)
-    assert supply_power(tau, 0.0) == pytest.approx(1.1 * v)
+    assert winding_current(tau) == pytest.approx(1.1 - XL320.idle_current_a)
+    assert supply_power(tau, 0.0) == pytest.approx((1.1 - XL320.idle_current_a) * v)
 
 
 def test_supply_power_equals_current_times_pwm_voltage_and_is_never_negative():

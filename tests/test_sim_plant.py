@@ -14,7 +14,7 @@ from offboard.sim.trial import sensor_readings
 from shared.controller import RobotController
 from shared.legs import LEGS
 from shared.schema import nominal_design
-from shared.xl320_motor import XL320, drive_torque, idle_power, supply_power
+from shared.xl320_motor import XL320, drive_torque, friction_torque, idle_power, output_torque, supply_power
 from shared.xl320_units import DEFAULT_ZERO_OFFSET_RAD, servo_to_leg_angle
 
 
@@ -63,7 +63,7 @@ def test_stall_torque_scales_with_the_supply_voltage(plant):
     plant.supply_voltage_v = 6.6
     try:
         plant.advance(0.005, [1.0] * 6)
-        assert plant.model.actuator_gainprm[0, 0] == pytest.approx(XL320.stall_torque_nm * 6.6 / 7.4)
+        assert plant.model.actuator_gainprm[0, 0] == pytest.approx(XL320.drive_gain_nm(7.4) * 6.6 / 7.4)
     finally:
         plant.supply_voltage_v = materials.SUPPLY_VOLTAGE_V
 
@@ -135,7 +135,10 @@ def test_batched_group_powers_equal_the_scalar_motor_model():
         on = [rnd.random() > 0.3 for _ in range(6)]
         v = rnd.uniform(6.0, 8.4)
         tau = [drive_torque(a, b, v) if o else 0.0 for a, b, o in zip(u, w, on)]
-        electrical, mechanical, signed = servo_group_powers(u, w, v, on)
+        electrical, mechanical, signed, peak = servo_group_powers(u, w, v, on)
+        # the load torque: the drive torque (none with torque off) less the gear friction
+        assert peak == pytest.approx(max(abs(t + friction_torque(b)) for t, b in zip(tau, w)))
+        assert max((abs(output_torque(a, b, v)) for a, b, o in zip(u, w, on) if o), default=0.0) <= peak + 1e-12
         assert electrical == pytest.approx(sum(supply_power(t, b) + idle_power(v) for t, b in zip(tau, w)))
         assert mechanical == pytest.approx(sum(max(0.0, t * b) for t, b in zip(tau, w)), abs=1e-12)
         assert signed == pytest.approx(sum(t * b for t, b in zip(tau, w)), abs=1e-12)

@@ -43,6 +43,25 @@ def test_hand_computed_trial():
     assert mech["energy_j"] == 4.0 and mech["efficiency_m_per_j"] == pytest.approx(0.2)
 
 
+def test_paper_power_model_scores_with_the_signed_sum_of_torque_times_speed():
+    m = score([0, 0, 0.05], yaw(90), [-0.1, 0.8, 0.05], yaw(80), 10.0, 16.0, 4.0, 3.0, 0.425, 0.0, (0, 0, 1),
+              power_model="paper")
+    assert m["power_model"] == "paper"
+    assert m["energy_j"] == 3.0 and m["mean_power_w"] == pytest.approx(0.3)
+    assert m["efficiency_m_per_j"] == pytest.approx(0.8 / 3.0)
+    # legs back-driven more than driven: the signed sum cancels below zero and earns nothing
+    cancelled = score([0, 0, 0], I3, [0.5, 0, 0], I3, 10.0, 16.0, 4.0, -1.0, 0.425, 0.0, (0, 0, 1), power_model="paper")
+    assert cancelled["energy_j"] == -1.0 and cancelled["efficiency_m_per_j"] == 0.0
+
+
+def test_torque_over_continuous_fraction_is_the_time_share_above_the_rating():
+    m = score([0, 0, 0], I3, [0.5, 0, 0], I3, 10.0, 16.0, 4.0, 3.0, 0.425, 0.0, (0, 0, 1),
+              torque_over_continuous_s=2.5)
+    assert m["torque_over_continuous_fraction"] == pytest.approx(0.25)
+    assert score([0, 0, 0], I3, [0.5, 0, 0], I3, 10.0, 16.0, 4.0, 3.0, 0.425, 0.0, (0, 0, 1)
+                 )["torque_over_continuous_fraction"] == 0.0
+
+
 def test_upside_down_is_flipped_and_fell():
     upside_down = [[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]]
     m = score([0, 0, 0], I3, [0.1, 0, 0], upside_down, 10.0, 5.0, 1.0, 1.0, 0.425, 0.0, (0, 0, 1))
@@ -61,7 +80,7 @@ def test_going_backwards_gives_negative_efficiency_and_no_cost_of_transport():
 
 
 def test_unknown_power_model_and_zero_duration_are_refused():
-    assert POWER_MODELS == ("electrical", "mechanical")
+    assert POWER_MODELS == ("electrical", "mechanical", "paper")
     with pytest.raises(ScoringError, match="unknown power model 'signed'"):
         score([0, 0, 0], I3, [0, 0, 0], I3, 1.0, 1.0, 1.0, 1.0, 1.0, 0.0, (0, 0, 1), power_model="signed")
     with pytest.raises(ValueError, match="positive duration"):

@@ -12,11 +12,11 @@ import argparse
 import logging
 from pathlib import Path
 
-from shared.cli import CliError, non_negative_int, positive_float, positive_int
+from shared.cli import CliError, non_negative_int, output_folder, positive_float, positive_int
 
 OBJECTIVE_NAMES = ("efficiency", "speed", "pareto")
 METHOD_NAMES = ("bo", "random", "cmaes")
-POWER_MODEL_NAMES = ("electrical", "mechanical")
+POWER_MODEL_NAMES = ("electrical", "mechanical", "paper")
 
 log = logging.getLogger(__name__)
 
@@ -28,7 +28,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "trials. Writes best.json (a design file), trials.jsonl, report.md, convergence.png "
                     "(pareto.png for --objective pareto), the best design's MJCF scene and printable whegs into "
                     "--out. Defaults: flat terrain, efficiency, 100 trials, BO, one worker per core.")
-    p.add_argument("--terrain", default=None, help="terrain to walk on (default flat; see rhex-codesign evaluate)")
+    p.add_argument("--terrain", default=None,
+                   help="terrain to walk on: flat, rough, stairs, ramp or a terrain file FILE.toml (default flat)")
     p.add_argument("--objective", choices=OBJECTIVE_NAMES, default=None,
                    help="efficiency (m/J), speed (m/s), or pareto: both (default efficiency)")
     p.add_argument("--trials", type=positive_int, default=None, help="trial budget (default 100)")
@@ -47,7 +48,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--duration", type=positive_float, default=None, metavar="S",
                    help="simulated seconds per trial (default 10)")
     p.add_argument("--power-model", choices=POWER_MODEL_NAMES, default=None,
-                   help="electrical (default: the XL-320 model's supply power) or mechanical")
+                   help="electrical (default: the XL-320 model's supply power), mechanical (positive tau x omega) "
+                        "or paper (the co-design paper's signed sum of tau x omega)")
+    p.add_argument("--max-torque-fraction", type=_fraction, default=None, metavar="F",
+                   help="trials with a servo above its continuous rating (1/5 of stall torque) for more than this "
+                        "share of the walk count as infeasible (0..1; default: no limit)")
     p.add_argument("--evaluator", default=None, metavar="MODULE:FUNCTION",
                    help="trial function (default offboard.sim.trial:evaluate); e.g. "
                         "offboard.opt.synthetic:hartmann_trial for a fast dry run")
@@ -56,16 +61,27 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run_optimize)
 
 
+def _fraction(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number in [0, 1], got {text!r}") from None
+    if not 0.0 <= value <= 1.0:
+        raise argparse.ArgumentTypeError(f"expected a number in [0, 1], got {text!r}")
+    return value
+
+
 def _out_dir(args: argparse.Namespace, method: str, objective: str, terrain: str, seed: int) -> Path:
     if isinstance(args.resume, str):
         if args.out and Path(args.out) != Path(args.resume):
             raise CliError(f"--resume {args.resume} and --out {args.out} name different folders")
-        return Path(args.resume)
+        return output_folder(args.resume, "--resume")
     if args.out:
-        return Path(args.out)
+        return output_folder(args.out)
     if args.resume:
         raise CliError("--resume needs the run's folder: --resume DIR or --out DIR --resume")
-    return Path("runs") / f"{method}-{objective}-{terrain}-seed{seed}"
+    label = Path(terrain).stem if terrain.endswith(".toml") else terrain  # a terrain file: its name
+    return Path("runs") / f"{method}-{objective}-{label}-seed{seed}"
 
 
 def run_optimize(args: argparse.Namespace) -> int:
@@ -74,7 +90,7 @@ def run_optimize(args: argparse.Namespace) -> int:
 
     given = {"terrain": args.terrain, "objective": args.objective, "method": args.method, "trials": args.trials,
              "seed": args.seed, "duration_s": args.duration, "power_model": args.power_model,
-             "evaluator": args.evaluator}
+             "evaluator": args.evaluator, "max_torque_fraction": args.max_torque_fraction}
     try:
         if args.resume:
             out = _out_dir(args, "", "", "", 0)

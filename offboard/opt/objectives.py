@@ -6,7 +6,10 @@
 
 A fall or a flip is a real outcome of a design: its metrics are scored as measured (a robot that
 fell usually went nowhere, so it scores poorly on its own). Only a trial that raises, or whose
-objective metric is missing or not finite, is a failure. Failures stay in the log with their error;
+objective metric is missing or not finite, is a failure; so is a trial that breaks one of the
+objective's ``constraints`` (an upper bound on a metric, e.g. ``torque_over_continuous_fraction``
+from ``optimize --max-torque-fraction``): it is infeasible, logged with its metrics and never
+the best. Failures stay in the log with their error;
 the model-based methods see them at the worst value observed so far (per objective), which steers
 the search away without inventing an outlier that would wreck the GP's output scaling.
 """
@@ -16,7 +19,7 @@ from __future__ import annotations
 import math
 import statistics
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 
@@ -29,6 +32,8 @@ class Objective:
     labels: tuple[str, ...]
     units: tuple[str, ...]
     ref_point: tuple[float, ...] = ()
+    #: (metric, upper bound) pairs a trial must satisfy to count; a trial above one is infeasible.
+    constraints: tuple[tuple[str, float], ...] = ()
 
     @property
     def is_multi(self) -> bool:
@@ -48,7 +53,19 @@ class Objective:
             if not math.isfinite(value):
                 raise ValueError(f"metric {key!r} is not finite (got {value!r})")
             out.append(float(value))
+        for key, bound in self.constraints:
+            value = metrics.get(key)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise ValueError(f"constraint metric {key!r} missing or not a finite number (got {value!r})")
+            if value > bound:
+                raise ValueError(f"infeasible: {key} {value:.4g} > {bound:.4g}")
         return tuple(out)
+
+    def with_constraint(self, metric: str, bound: float) -> Objective:
+        """This objective with ``metric <= bound`` required of every trial."""
+        if isinstance(bound, bool) or not isinstance(bound, (int, float)) or not math.isfinite(bound):
+            raise ValueError(f"the bound on {metric} must be a finite number, got {bound!r}")
+        return replace(self, constraints=tuple(c for c in self.constraints if c[0] != metric) + ((metric, float(bound)),))
 
     def describe(self, values: Sequence[float] | None) -> str:
         if values is None:
@@ -67,11 +84,24 @@ OBJECTIVES: dict[str, Objective] = {
 }
 
 
-def get_objective(name: str) -> Objective:
+#: The metric ``--max-torque-fraction`` bounds: the share of the walk with a servo above its
+#: continuous rating (a fifth of the stall torque).
+TORQUE_FRACTION_METRIC = "torque_over_continuous_fraction"
+
+
+def get_objective(name: str, max_torque_fraction: float | None = None) -> Objective:
+    """The objective called ``name``; with ``max_torque_fraction`` trials whose
+    ``torque_over_continuous_fraction`` exceeds it are infeasible."""
     try:
-        return OBJECTIVES[name]
+        objective = OBJECTIVES[name]
     except KeyError:
         raise ValueError(f"unknown objective {name!r}; choose one of {', '.join(OBJECTIVES)}") from None
+    if max_torque_fraction is not None:
+        if isinstance(max_torque_fraction, bool) or not isinstance(max_torque_fraction, (int, float)) or not (
+                0.0 <= max_torque_fraction <= 1.0):
+            raise ValueError(f"max_torque_fraction must be a number in [0, 1], got {max_torque_fraction!r}")
+        objective = objective.with_constraint(TORQUE_FRACTION_METRIC, max_torque_fraction)
+    return objective
 
 
 def impute_failures(values: Sequence[Sequence[float] | None]) -> list[tuple[float, ...] | None]:

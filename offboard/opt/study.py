@@ -40,7 +40,8 @@ RUN_FILE = "run.json"
 LOG_FILE = "trials.jsonl"
 DEFAULT_EVALUATOR = "offboard.sim.trial:evaluate"
 #: Settings that define a run: a resumed run must agree on all of them.
-IDENTITY = ("terrain", "objective", "method", "seed", "duration_s", "power_model", "evaluator", "n_init")
+IDENTITY = ("terrain", "objective", "method", "seed", "duration_s", "power_model", "evaluator", "n_init",
+            "max_torque_fraction")
 
 
 @dataclass(frozen=True)
@@ -54,10 +55,12 @@ class StudyConfig:
     power_model: str = "electrical"
     evaluator: str = DEFAULT_EVALUATOR
     n_init: int | None = None
+    #: Trials with a servo above its continuous rating for more than this share of the walk are infeasible.
+    max_torque_fraction: float | None = None
 
     def __post_init__(self) -> None:
         try:
-            check_method(self.method, get_objective(self.objective))
+            check_method(self.method, get_objective(self.objective, self.max_torque_fraction))
         except ValueError as exc:
             raise StudyError(str(exc)) from None
         if not isinstance(self.trials, int) or self.trials < 1:
@@ -69,7 +72,7 @@ class StudyConfig:
 
     @property
     def objective_spec(self) -> Objective:
-        return get_objective(self.objective)
+        return get_objective(self.objective, self.max_torque_fraction)
 
     def trial_kwargs(self) -> dict[str, Any]:
         return {"terrain": self.terrain, "duration_s": self.duration_s, "seed": self.seed,
@@ -121,10 +124,12 @@ def check_terrain(config: StudyConfig) -> None:
     """For the simulator, the terrain must be one it knows."""
     if config.evaluator != DEFAULT_EVALUATOR:
         return
-    trial = importlib.import_module("offboard.sim.trial")
-    known = tuple(getattr(trial, "TERRAINS", ()))
-    if known and config.terrain not in known:
-        raise StudyError(f"unknown terrain {config.terrain!r}; choose one of {', '.join(known)}")
+    from offboard.sim.terrains import TerrainError, load_terrain
+
+    try:
+        load_terrain(config.terrain)  # a built-in name or a terrain file, validated
+    except TerrainError as exc:
+        raise StudyError(str(exc)) from None
 
 
 def read_config(out_dir: Path) -> StudyConfig:

@@ -1,17 +1,30 @@
 """Every physical constant of the simulated MiniRHex, in one place (SI units).
 
 Sources: ``shared/reference/minirhex.md`` (the robot, the XL-320 datasheet) unless a line says the
-value is our assumption. The motor's own constants live in ``shared.xl320_motor`` (shared with the
-simulated servo bus), and are only re-exported here.
+value is our assumption; ``docs/simulation.md`` lists each with its source. The motor's own
+constants live in ``shared.xl320_motor`` (shared with the simulated servo bus).
+
+The constants a calibration may fit from robot logs are the fields of one dataclass,
+``SimParameters`` (the motor's datasheet points and assumptions, the supply voltage, the PLA
+modulus that sets the wheg stiffness, a scale on the ground's friction): ``NOMINAL`` is the
+values below; pass another instance to the plant, the trial or the model to override them all.
 """
 
 from __future__ import annotations
 
-from shared.xl320_motor import XL320, MotorSpec
+import functools
+import math
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, fields
+from typing import Any
 
-# PLA, printed at 100 % infill. Printed parts sit at the low end of the 2.5-3.5 GPa range; 2.5 GPa
-# with the Castigliano formula reproduces the published 0.3 N/mm of the 1.7 mm leg.
-PLA_YOUNGS_MODULUS_PA = 2.5e9
+from shared.xl320_motor import XL320, MotorSpec, MotorSpecError
+
+# PLA, printed at 100 % infill (2.5-3.5 GPa). 2.8 GPa makes the nominal 58 mm x 1.7 mm wheg
+# 0.33 N/mm by the Castigliano formula: the XL-320 spec chart's 1.98 N/mm over six legs standing
+# in parallel, and the later XL-330 robot's published 0.3 N/mm for the same leg within 10 %
+# (docs/simulation.md, "Wheg stiffness").
+PLA_YOUNGS_MODULUS_PA = 2.8e9
 PLA_DENSITY_KG_M3 = 1240.0
 
 # The wheg: a semicircular arc of the design's hip-to-tip length; its width is fixed by the hub.
@@ -62,3 +75,73 @@ GRAVITY_M_S2 = 9.81
 def body_mass_kg(nominal_wheg_mass_kg: float) -> float:
     """Mass of the body so that the nominal robot weighs ``ROBOT_MASS_KG`` all in."""
     return ROBOT_MASS_KG - 6.0 * (HUB_MASS_KG + nominal_wheg_mass_kg)
+
+
+#: The motor's fields in ``SimParameters`` (the same names as ``shared.xl320_motor.MotorSpec``'s).
+MOTOR_FIELDS = tuple(f.name for f in fields(MotorSpec))
+
+
+class ParameterError(ValueError):
+    """A parameter set the simulator cannot use (unknown name, not a number, out of range)."""
+
+
+@dataclass(frozen=True)
+class SimParameters:
+    """Every uncertain constant of the simulation, overridable as a whole (calibration).
+
+    The motor fields are ``MotorSpec``'s (datasheet points at the rated voltage, plus the idle
+    current, the viscous share of the gear friction and the reflected inertia); the winding
+    resistance, torque and back-EMF constants and the Coulomb friction follow from them.
+    ``ground_friction_scale`` multiplies every terrain's friction (1 = the terrain file's value).
+    """
+
+    rated_voltage_v: float = XL320.rated_voltage_v
+    stall_torque_nm: float = XL320.stall_torque_nm
+    stall_current_a: float = XL320.stall_current_a
+    no_load_speed_rad_s: float = XL320.no_load_speed_rad_s
+    no_load_current_a: float = XL320.no_load_current_a
+    idle_current_a: float = XL320.idle_current_a
+    viscous_friction_nm_s: float = XL320.viscous_friction_nm_s
+    gear_ratio: float = XL320.gear_ratio
+    output_inertia_kg_m2: float = XL320.output_inertia_kg_m2
+    supply_voltage_v: float = SUPPLY_VOLTAGE_V
+    pla_youngs_modulus_pa: float = PLA_YOUNGS_MODULUS_PA
+    ground_friction_scale: float = 1.0
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise ParameterError(f"parameter {f.name} must be a finite number, got {value!r}")
+        for name in ("supply_voltage_v", "pla_youngs_modulus_pa", "ground_friction_scale"):
+            if not getattr(self, name) > 0.0:
+                raise ParameterError(f"parameter {name} must be positive, got {getattr(self, name)!r}")
+        try:
+            _ = self.motor  # the motor constants must exist for these points
+        except MotorSpecError as exc:
+            raise ParameterError(str(exc)) from exc
+
+    @functools.cached_property
+    def motor(self) -> MotorSpec:
+        return MotorSpec(**{name: getattr(self, name) for name in MOTOR_FIELDS})
+
+    @classmethod
+    def names(cls) -> tuple[str, ...]:
+        return tuple(f.name for f in fields(cls))
+
+    def to_dict(self) -> dict[str, float]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, values: Mapping[str, Any], base: SimParameters | None = None) -> SimParameters:
+        """``base`` (default the nominal values) with ``values`` applied; unknown names are refused."""
+        if not isinstance(values, Mapping):
+            raise ParameterError(f"parameters must be a mapping of names to numbers, got {type(values).__name__}")
+        unknown = sorted(set(values) - set(cls.names()))
+        if unknown:
+            raise ParameterError(f"unknown parameter(s) {', '.join(map(str, unknown))}: known are {', '.join(cls.names())}")
+        merged = {**(base or NOMINAL).to_dict(), **values}
+        return cls(**merged)
+
+
+NOMINAL = SimParameters()

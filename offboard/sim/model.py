@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from offboard.sim import materials, terrains
+from offboard.sim.materials import SimParameters
 from offboard.sim.wheg import WhegBeam, armatures, beam_for, damping_coefficients, joint_stiffnesses, vertices
 from shared.angles import wrap_angle
 from shared.controller import DEFAULT_SETTINGS
@@ -94,18 +95,21 @@ def _lengths_mm(morph: Morphology) -> dict[str, float]:
             "back": morph.back_wheg_length_mm}
 
 
-def wheg_model(position: str, length_mm: float, thickness_mm: float, n_links: int) -> WhegModel:
-    beam = beam_for(length_mm, thickness_mm)
+def wheg_model(position: str, length_mm: float, thickness_mm: float, n_links: int,
+               youngs_modulus_pa: float = materials.PLA_YOUNGS_MODULUS_PA) -> WhegModel:
+    beam = beam_for(length_mm, thickness_mm, youngs_modulus_pa)
     k = joint_stiffnesses(beam, n_links)
     return WhegModel(position, beam, n_links, tuple(vertices(beam.radius_m, n_links)), tuple(k),
                      tuple(damping_coefficients(k)), tuple(armatures(k)))
 
 
-def robot_spec(morphology: Morphology, n_links: int = materials.LINKS_PER_WHEG) -> RobotSpec:
+def robot_spec(morphology: Morphology, n_links: int = materials.LINKS_PER_WHEG,
+               params: SimParameters = materials.NOMINAL) -> RobotSpec:
     if not isinstance(n_links, int) or n_links < 2:
         raise ModelError(f"links per wheg must be a whole number >= 2, got {n_links!r}")
     lengths = _lengths_mm(morphology)
-    whegs = {p: wheg_model(p, lengths[p], morphology.wheg_thickness_mm, n_links) for p in POSITIONS}
+    whegs = {p: wheg_model(p, lengths[p], morphology.wheg_thickness_mm, n_links, params.pla_youngs_modulus_pa)
+             for p in POSITIONS}
     nominal = nominal_morphology()
     nominal_wheg = beam_for(nominal.front_wheg_length_mm, nominal.wheg_thickness_mm).mass_kg
     return RobotSpec(morphology, whegs, materials.body_mass_kg(nominal_wheg), n_links)
@@ -179,7 +183,7 @@ def _defaults_xml(spec: RobotSpec, motor: MotorSpec, supply_v: float) -> str:
         for name, j in ((f"flex_root_{p}", 0), (f"flex_{p}", 1)):
             flex.append(f'      <default class="{name}"><joint stiffness="{wheg.stiffness_nm_per_rad[j]:.9g}"'
                         f' damping="{wheg.damping_nm_s_per_rad[j]:.9g}" armature="{wheg.armature_kg_m2[j]:.9g}"/></default>')
-    gain = motor.stall_torque_nm * supply_v / motor.rated_voltage_v
+    gain = motor.drive_gain_nm(supply_v)
     return f"""  <default>
     <default class="minirhex">
       <geom contype="1" conaffinity="0" condim="3"/>
@@ -203,15 +207,14 @@ def _defaults_xml(spec: RobotSpec, motor: MotorSpec, supply_v: float) -> str:
   </default>"""
 
 
-def robot_xml(design: Design, n_links: int = materials.LINKS_PER_WHEG, motor: MotorSpec = materials.MOTOR,
-              supply_v: float = materials.SUPPLY_VOLTAGE_V, fixed_base: bool = False,
-              collision: str = "capsule") -> str:
+def robot_xml(design: Design, n_links: int = materials.LINKS_PER_WHEG, params: SimParameters = materials.NOMINAL,
+              fixed_base: bool = False, collision: str = "capsule") -> str:
     """The robot's MJCF (``minirhex.xml``); ``fixed_base`` welds the body in place (for bench tests);
     ``collision`` is ``capsule`` or ``ellipsoid`` (the heightfield's proxy, see ``HFIELD_COLLISION``)."""
     if collision not in ("capsule", "ellipsoid"):
         raise ModelError(f"unknown wheg collision shape {collision!r}: use 'capsule' or 'ellipsoid'")
-    spec = robot_spec(_morphology_of(design), n_links)
-    return _robot_xml(spec, motor, supply_v, fixed_base, "", collision)
+    spec = robot_spec(_morphology_of(design), n_links, params)
+    return _robot_xml(spec, params.motor, params.supply_voltage_v, fixed_base, "", collision)
 
 
 def _robot_xml(spec: RobotSpec, motor: MotorSpec, supply_v: float, fixed_base: bool, name_suffix: str,
@@ -312,10 +315,10 @@ def collision_for(scene: terrains.TerrainScene) -> str:
     return "ellipsoid" if scene.hfield is not None else "capsule"
 
 
-def _scene_parts(design: Design, terrain: str, seed: int, n_links: int, hfield_source: str
-                 ) -> tuple[RobotSpec, terrains.TerrainScene, str]:
-    spec = robot_spec(_morphology_of(design), n_links)
-    scene = terrains.build_terrain(terrains.resolve(terrain), seed, hfield_source)
+def _scene_parts(design: Design, terrain: str, seed: int, n_links: int, hfield_source: str,
+                 params: SimParameters) -> tuple[RobotSpec, terrains.TerrainScene, str]:
+    spec = robot_spec(_morphology_of(design), n_links, params)
+    scene = terrains.build_terrain(terrains.resolve(terrain), seed, hfield_source, params.ground_friction_scale)
     qpos = home_qpos(design, scene, spec)
     body = f"""  <statistic center="0.3 0 0.1" extent="0.8" meansize="0.02"/>
 
@@ -347,21 +350,22 @@ def _merge_robot_and_scene(robot: str, scene_body: str, terrain: str) -> str:
     return f'<mujoco model="minirhex on {terrains.resolve(terrain).name}">{inner}\n{scene_body}</mujoco>\n'
 
 
-def scene_xml(design: Design, terrain: str, seed: int = 0, n_links: int = materials.LINKS_PER_WHEG) -> str:
+def scene_xml(design: Design, terrain: str, seed: int = 0, n_links: int = materials.LINKS_PER_WHEG,
+              params: SimParameters = materials.NOMINAL) -> str:
     """The whole scene (robot, terrain, home keyframe) as one self-contained MJCF string."""
-    spec, scene, body = _scene_parts(design, terrain, seed, n_links, "inline")
-    robot = _robot_xml(spec, materials.MOTOR, materials.SUPPLY_VOLTAGE_V, False, "", collision_for(scene))
+    spec, scene, body = _scene_parts(design, terrain, seed, n_links, "inline", params)
+    robot = _robot_xml(spec, params.motor, params.supply_voltage_v, False, "", collision_for(scene))
     return _merge_robot_and_scene(robot, body, terrain)
 
 
 def write_scene(design: Design, terrain: str, out_dir: str | Path, seed: int = 0,
-                n_links: int = materials.LINKS_PER_WHEG) -> Path:
+                n_links: int = materials.LINKS_PER_WHEG, params: SimParameters = materials.NOMINAL) -> Path:
     """Write ``minirhex.xml``, ``scene.xml`` (which includes it) and any heightfield file into
     ``out_dir`` (created if needed); returns the scene's path."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    spec, scene, body = _scene_parts(design, terrain, seed, n_links, f"file:{HFIELD_FILE}")
-    robot = _robot_xml(spec, materials.MOTOR, materials.SUPPLY_VOLTAGE_V, False, "", collision_for(scene))
+    spec, scene, body = _scene_parts(design, terrain, seed, n_links, f"file:{HFIELD_FILE}", params)
+    robot = _robot_xml(spec, params.motor, params.supply_voltage_v, False, "", collision_for(scene))
     (out / ROBOT_FILE).write_text(robot)
     if scene.hfield is not None:
         with open(out / HFIELD_FILE, "wb") as fh:
@@ -373,12 +377,12 @@ def write_scene(design: Design, terrain: str, out_dir: str | Path, seed: int = 0
 
 
 def compile_scene(design: Design, terrain: str = "flat", seed: int = 0,
-                  n_links: int = materials.LINKS_PER_WHEG):
+                  n_links: int = materials.LINKS_PER_WHEG, params: SimParameters = materials.NOMINAL):
     """(compiled ``mujoco.MjModel`` of the scene, its ``TerrainScene``), heightfield filled in memory."""
     import mujoco
 
-    spec, scene, body = _scene_parts(design, terrain, seed, n_links, "runtime")
-    robot = _robot_xml(spec, materials.MOTOR, materials.SUPPLY_VOLTAGE_V, False, "", collision_for(scene))
+    spec, scene, body = _scene_parts(design, terrain, seed, n_links, "runtime", params)
+    robot = _robot_xml(spec, params.motor, params.supply_voltage_v, False, "", collision_for(scene))
     model = mujoco.MjModel.from_xml_string(_merge_robot_and_scene(robot, body, terrain))
     if scene.hfield is not None:
         model.hfield_data[:] = scene.hfield.ravel()
@@ -386,9 +390,9 @@ def compile_scene(design: Design, terrain: str = "flat", seed: int = 0,
 
 
 def compile_model(design: Design, terrain: str = "flat", seed: int = 0,
-                  n_links: int = materials.LINKS_PER_WHEG):
+                  n_links: int = materials.LINKS_PER_WHEG, params: SimParameters = materials.NOMINAL):
     """A compiled ``mujoco.MjModel`` of the scene (the fast path: no files)."""
-    return compile_scene(design, terrain, seed, n_links)[0]
+    return compile_scene(design, terrain, seed, n_links, params)[0]
 
 
 def wheg_rig_xml(length_mm: float, thickness_mm: float, n_links: int = materials.LINKS_PER_WHEG) -> str:

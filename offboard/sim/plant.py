@@ -29,6 +29,7 @@ import mujoco
 import numpy as np
 
 from offboard.sim import materials, scoring
+from offboard.sim.materials import SimParameters
 from offboard.sim.model import compile_scene, robot_spec
 from shared.legs import LEGS, MIRROR_SIGNS
 from shared.schema import Design
@@ -54,15 +55,18 @@ class RobotPlant:
     """The MiniRHex on a terrain, stepped by ``advance``; see the module docstring."""
 
     def __init__(self, design: Design, terrain: str = "flat", seed: int = 0,
-                 supply_voltage_v: float = materials.SUPPLY_VOLTAGE_V,
+                 supply_voltage_v: float | None = None,
                  zero_offsets_rad: Sequence[float] | None = None,
-                 n_links: int = materials.LINKS_PER_WHEG, motor: MotorSpec = materials.MOTOR) -> None:
+                 n_links: int = materials.LINKS_PER_WHEG, params: SimParameters | None = None) -> None:
         self.design = design
         self.terrain = terrain
         self.seed = int(seed)
-        self.motor = motor
-        self.spec = robot_spec(design.require_morphology(), n_links)
-        self.model, scene = compile_scene(design, terrain, seed, n_links)
+        self.params = materials.NOMINAL if params is None else params
+        if not isinstance(self.params, SimParameters):
+            raise PlantError(f"params must be a SimParameters, got {type(self.params).__name__}")
+        self.motor: MotorSpec = self.params.motor
+        self.spec = robot_spec(design.require_morphology(), n_links, self.params)
+        self.model, scene = compile_scene(design, terrain, seed, n_links, self.params)
         self.up = scene.up
         self.terrain_spec = scene.spec
         self.data = mujoco.MjData(self.model)
@@ -85,7 +89,8 @@ class RobotPlant:
         self._mirror = MIRROR_SIGNS
         self._bias_on = float(m.actuator_biasprm[self._actuators[0], 2])
         self._home = m.key("home").id
-        self._supply_v = float(supply_voltage_v)
+        self._supply_v = float(self.params.supply_voltage_v if supply_voltage_v is None else supply_voltage_v)
+        self._continuous_nm = self.motor.continuous_torque_nm
         self._timestep = float(m.opt.timestep)
         self._set_gain()
         self.reset()
@@ -113,6 +118,7 @@ class RobotPlant:
         self.electrical_energy_j = 0.0
         self.mechanical_energy_j = 0.0
         self.signed_energy_j = 0.0
+        self._over_continuous_steps = 0
         self.max_tilt_rad = scoring.tilt_rad(self._initial_rot, self.up)
         self._cos_max_tilt = math.cos(self.max_tilt_rad)
 
@@ -142,7 +148,7 @@ class RobotPlant:
 
     def _set_gain(self) -> None:
         # The torque-speed line's stall end scales with the supply voltage; its slope does not.
-        gain = self.motor.stall_torque_nm * self._supply_v / self.motor.rated_voltage_v
+        gain = self.motor.drive_gain_nm(self._supply_v)
         for a in self._actuators:
             self.model.actuator_gainprm[a, 0] = gain
 
@@ -178,12 +184,14 @@ class RobotPlant:
         qvel = self._qvel_view.tolist()
         w1 = self._speeds = [s * qvel[i] for s, i in zip(self._mirror, self._hip_dof_list)]
         # Midpoint rule over the hold (u is constant during it): one evaluation of the shared model.
-        electrical, mechanical, signed = servo_group_powers(u, [0.5 * (a + b) for a, b in zip(w0, w1)],
-                                                            self._supply_v, None if self._all_on else on, self.motor)
+        electrical, mechanical, signed, peak = servo_group_powers(
+            u, [0.5 * (a + b) for a, b in zip(w0, w1)], self._supply_v, None if self._all_on else on, self.motor)
         dt = steps * self._timestep
         self.electrical_energy_j += electrical * dt
         self.mechanical_energy_j += mechanical * dt
         self.signed_energy_j += signed * dt
+        if peak > self._continuous_nm:
+            self._over_continuous_steps += steps
         w, x, y, z = q[3], q[4], q[5], q[6]
         ux, uy, uz = self.up
         c = 2.0 * (x * z + w * y) * ux + 2.0 * (y * z - w * x) * uy + (1.0 - 2.0 * (x * x + y * y)) * uz
@@ -291,7 +299,14 @@ class RobotPlant:
         final_pos, final_rot = self.body_pose_matrix()
         return scoring.score(self._initial_pos, self._initial_rot, final_pos, final_rot, self.scored_time_s,
                              self.electrical_energy_j, self.mechanical_energy_j, self.signed_energy_j,
-                             self.mass_kg, self.max_tilt_rad, self.up, power_model, materials.GRAVITY_M_S2)
+                             self.mass_kg, self.max_tilt_rad, self.up, power_model, materials.GRAVITY_M_S2,
+                             self.torque_over_continuous_s)
+
+    @property
+    def torque_over_continuous_s(self) -> float:
+        """Time (s) since ``start_scoring`` during which some servo's load torque exceeded its
+        continuous rating (``MotorSpec.continuous_torque_nm``), judged at each hold's mean speed."""
+        return self._over_continuous_steps * self._timestep
 
 
 def _clamped_six(values) -> list[float] | None:

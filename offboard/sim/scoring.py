@@ -5,10 +5,17 @@ initial body frame): ``R_i^T (p_f - p_i)``'s x. Speed = progress / duration; eff
 mean power = progress / energy (m/J). Poses are (position (3,), rotation (3, 3) world from body).
 
 Power models (``POWER_MODELS``): ``electrical`` (default: each servo's supply power from the
-shared DC-motor model, never negative, plus the servos' idle electronics) and ``mechanical``
-(sum over servos of the positive part of torque x speed). The paper's literal signed sum of
-tau_i x Omega_i is always reported alongside (``paper_signed_*``); it can cancel to near zero or
-below, so it is not offered as an objective.
+shared DC-motor model, never negative, plus the servos' idle electronics), ``mechanical`` (sum
+over servos of the positive part of torque x speed) and ``paper`` (the co-design paper's literal
+signed sum of tau_i x Omega_i, tau the motor's drive torque). Every trial reports all three
+(``electrical_energy_j``, ``mechanical_energy_j``, ``paper_signed_energy_j``); the model chosen
+sets ``energy_j``, ``mean_power_w`` and ``efficiency_m_per_j``. The signed sum can cancel to near
+zero or below when legs are back-driven; efficiency is then reported as 0 (no energy was spent by
+that measure, and a design is not rewarded for it).
+
+``torque_over_continuous_fraction``: the share of the walk during which any servo's drive torque
+exceeded ROBOTIS's continuous rating (a fifth of the stall torque), a margin against overheating
+and wear that the optimiser may bound (``optimize --max-torque-fraction``).
 """
 
 from __future__ import annotations
@@ -63,14 +70,15 @@ def score(initial_pos: Sequence[float], initial_rot: Sequence[Sequence[float]],
           final_pos: Sequence[float], final_rot: Sequence[Sequence[float]], duration_s: float,
           electrical_energy_j: float, mechanical_energy_j: float, signed_energy_j: float,
           mass_kg: float, max_tilt_rad: float, up: Sequence[float], power_model: str = "electrical",
-          gravity_m_s2: float = 9.81) -> dict:
+          gravity_m_s2: float = 9.81, torque_over_continuous_s: float = 0.0) -> dict:
     """The metrics of one trial, JSON-serialisable, keyed with units in their names."""
     check_power_model(power_model)
     if not duration_s > 0.0:
         raise ScoringError(f"a trial needs a positive duration, got {duration_s!r}")
     translation, rel = relative_pose(initial_pos, initial_rot, final_pos, final_rot)
     distance = translation[0]
-    energy = electrical_energy_j if power_model == "electrical" else mechanical_energy_j
+    energy = {"electrical": electrical_energy_j, "mechanical": mechanical_energy_j,
+              "paper": signed_energy_j}[power_model]
     speed = distance / duration_s
     mean_power = energy / duration_s
     final_tilt = tilt_rad(final_rot, up)
@@ -98,6 +106,7 @@ def score(initial_pos: Sequence[float], initial_rot: Sequence[Sequence[float]],
         "mean_electrical_power_w": electrical_energy_j / duration_s,
         "mean_mechanical_power_w": mechanical_energy_j / duration_s,
         "paper_signed_power_w": signed_energy_j / duration_s,
+        "torque_over_continuous_fraction": min(1.0, max(0.0, torque_over_continuous_s / duration_s)),
         "duration_s": duration_s,
         "mass_kg": mass_kg,
     }

@@ -19,6 +19,7 @@ from collections.abc import Callable, Mapping
 from typing import Any
 
 from offboard.sim import materials, names, scoring, terrains
+from offboard.sim.materials import SimParameters
 from offboard.sim.plant import PlantError, RobotPlant, SimulationError
 from shared.controller import DEFAULT_SETTINGS, ControllerSettings, RobotController
 from shared.mounts import default_mounts
@@ -72,8 +73,9 @@ class Walk:
     """The trial's loop one tick at a time (for viewers and renderers): ``settle()`` then ``tick()``."""
 
     def __init__(self, design: Design, terrain: str = "flat", seed: int = 0,
-                 settings: ControllerSettings = DEFAULT_SETTINGS, n_links: int = materials.LINKS_PER_WHEG) -> None:
-        self.plant = RobotPlant(design, terrain, seed, n_links=n_links)
+                 settings: ControllerSettings = DEFAULT_SETTINGS, n_links: int = materials.LINKS_PER_WHEG,
+                 params: SimParameters | None = None) -> None:
+        self.plant = RobotPlant(design, terrain, seed, n_links=n_links, params=params)
         self.controller = RobotController(design.gait, default_mounts(self.plant.zero_offsets_rad), settings)
         self.tick_s = self.controller.tick_s
         self.t_s = 0.0
@@ -108,11 +110,12 @@ class Walk:
 def run_trial(design: Design, terrain: str = "flat", duration_s: float = 10.0, seed: int = 0,
               power_model: str = "electrical", settings: ControllerSettings = DEFAULT_SETTINGS,
               on_tick: Callable[[RobotPlant, float], None] | None = None,
-              settle_s: float = SETTLE_S, n_links: int = materials.LINKS_PER_WHEG) -> tuple[dict, RobotPlant]:
+              settle_s: float = SETTLE_S, n_links: int = materials.LINKS_PER_WHEG,
+              params: SimParameters | None = None) -> tuple[dict, RobotPlant]:
     """Run one trial; returns (metrics, the plant at the end). ``on_tick(plant, t_s)`` is called
     after every control tick of the walk (``t_s`` = clock time), e.g. to grab video frames."""
     design = _check(design, terrain, duration_s, power_model)
-    walk = Walk(design, terrain, seed, settings, n_links)
+    walk = Walk(design, terrain, seed, settings, n_links, params)
     walk.settle(settle_s)
     for _ in range(max(1, int(round(duration_s / walk.tick_s)))):
         t_s = walk.tick()
@@ -124,7 +127,7 @@ def run_trial(design: Design, terrain: str = "flat", duration_s: float = 10.0, s
 
 
 def evaluate(design: Design, terrain: str = "flat", duration_s: float = 10.0, seed: int = 0,
-             power_model: str = "electrical") -> dict:
+             power_model: str = "electrical", params: SimParameters | None = None) -> dict:
     """Simulate one trial and return its metrics (JSON-serialisable, units in the key names).
 
     At least ``distance_m``, ``speed_mps``, ``mean_power_w``, ``energy_j``, ``efficiency_m_per_j``
@@ -134,5 +137,5 @@ def evaluate(design: Design, terrain: str = "flat", duration_s: float = 10.0, se
     unknown terrain or power model or a design without morphology, and ``SimulationError`` if
     MuJoCo goes unstable.
     """
-    metrics, _ = run_trial(design, terrain, duration_s, seed, power_model)
+    metrics, _ = run_trial(design, terrain, duration_s, seed, power_model, params=params)
     return metrics

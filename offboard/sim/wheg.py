@@ -74,8 +74,9 @@ class WhegBeam:
         return self.density_kg_m3 * self.volume_m3
 
 
-def beam_for(length_mm: float, thickness_mm: float) -> WhegBeam:
-    return WhegBeam(length_mm * 1e-3, thickness_mm * 1e-3)
+def beam_for(length_mm: float, thickness_mm: float,
+             youngs_modulus_pa: float = materials.PLA_YOUNGS_MODULUS_PA) -> WhegBeam:
+    return WhegBeam(length_mm * 1e-3, thickness_mm * 1e-3, youngs_modulus_pa=youngs_modulus_pa)
 
 
 def vertices(radius_m: float, n_links: int) -> list[tuple[float, float]]:
