@@ -4,7 +4,7 @@ The issue asks for an uphill, slippery ramp on which the nominal design makes le
 its flat speed (the co-design paper's nominal robot barely climbs), with the ramp's low friction
 winning over the rubber tips (contact priority). This prints the nominal design's speed on each
 (slope, friction) pair as a percentage of its flat speed, and the same for two other designs, so
-that the chosen pair (``offboard/sim/terrains/ramp.json``) leaves room for the optimiser.
+that the chosen pair (``offboard/sim/terrains/ramp.toml``) leaves room for the optimiser.
 Usage: ``python benchmarks/ramp_calibration.py [--slopes 8 12 16] [--frictions 0.3 0.35 0.45]``.
 """
 
@@ -12,7 +12,8 @@ from __future__ import annotations
 
 import argparse
 
-from offboard.sim.terrains import load_terrain, terrain_from_dict
+from offboard.sim.terrain_file import spec_from_dict
+from offboard.sim.terrains import load_terrain
 from offboard.sim.trial import run_trial
 from shared.schema import Design, Gait, Morphology, nominal_design
 
@@ -30,14 +31,14 @@ def main() -> None:
     parser.add_argument("--duration", type=float, default=10.0)
     args = parser.parse_args()
     chosen = load_terrain("ramp")
-    print(f"chosen: slope {chosen.number('slope_deg'):g} deg, friction {chosen.friction:g}; "
+    print(f"chosen: slope {chosen['angle_deg']:g} deg, friction {chosen.friction:g}; "
           f"{args.duration:g} s trials; speed as % of the same design's flat speed")
     flat = {name: run_trial(d, "flat", args.duration)[0]["speed_mps"] for name, d in DESIGNS.items()}
     print("flat speeds mm/s: " + ", ".join(f"{n} {v * 1000:.1f}" for n, v in flat.items()))
     print("slope deg | friction | " + " | ".join(DESIGNS))
     for slope in args.slopes:
         for mu in args.frictions:
-            spec = terrain_from_dict({"name": "ramp", "kind": "ramp", "slope_deg": slope, "friction": mu})
+            spec = spec_from_dict({"name": "ramp", "kind": "slope", "angle_deg": slope, "friction": mu})
             cells = []
             for name, d in DESIGNS.items():
                 m = run_trial(d, spec, args.duration)[0]

@@ -39,7 +39,7 @@ def test_evaluate_reads_stdin_and_refuses_a_gait_only_design():
     r = run("evaluate", "examples/gait_only.json")
     assert r.returncode == 2 and "morphology" in r.stderr and "Traceback" not in r.stderr
     r = run("evaluate", "examples/nominal.json", "--terrain", "moon")
-    assert r.returncode == 2 and "invalid choice: 'moon'" in r.stderr
+    assert r.returncode == 2 and "unknown terrain 'moon'" in r.stderr
 
 
 def test_a_negative_seed_is_refused_as_a_mistake_not_an_internal_error():

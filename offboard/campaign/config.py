@@ -129,7 +129,7 @@ def seeded_terrains(evaluator: str, terrains: tuple[str, ...]) -> frozenset[str]
     if evaluator == DEFAULT_EVALUATOR:
         from offboard.sim import terrains as sim_terrains
 
-        return frozenset(t for t in terrains if sim_terrains.load_terrain(t).kind == "heightfield")
+        return frozenset(t for t in terrains if sim_terrains.load_terrain(t).seeded)
     module = importlib.import_module(evaluator.partition(":")[0])
     declared = getattr(module, "SEEDED_TERRAINS", None)
     if declared is None:

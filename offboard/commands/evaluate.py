@@ -18,18 +18,38 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "for one trial on a terrain and print the metrics as one JSON object, keyed with units "
                     "(distance_m, speed_mps, mean_power_w, energy_j, efficiency_m_per_j, fell, ...).")
     p.add_argument("design", help="design JSON file with a morphology section ('-' reads standard input)")
-    p.add_argument("--terrain", choices=TERRAINS, default="flat", help="terrain (default: flat)")
+    p.add_argument("--terrain", type=terrain_arg, default="flat", metavar="TERRAIN",
+                   help=f"terrain: {', '.join(TERRAINS)} or a terrain file FILE.toml (default: flat)")
     p.add_argument("--duration", type=positive_float, default=10.0, metavar="S",
                    help="walking time scored, seconds (default: 10)")
     p.add_argument("--power-model", choices=POWER_MODELS, default="electrical",
-                   help="what mean_power_w, energy_j and efficiency_m_per_j use (default: electrical)")
+                   help="what mean_power_w, energy_j and efficiency_m_per_j use: electrical (supply power), "
+                        "mechanical (positive tau x omega) or paper (signed tau x omega) (default: electrical)")
     p.add_argument("--seed", type=non_negative_int, default=0, help="terrain seed (rough); same seed, same metrics (default: 0)")
     p.add_argument("--indent", type=int, default=None, help="pretty-print the JSON with this indent")
     p.set_defaults(func=run)
 
 
+def terrain_arg(text: str) -> str:
+    """A built-in terrain name or a terrain file, validated now so that a bad file is a usage error
+    naming its field (no numpy or MuJoCo needed)."""
+    from offboard.sim.terrain_file import TerrainError, load
+
+    if text in TERRAINS:
+        return text
+    if not text.endswith(".toml"):
+        raise argparse.ArgumentTypeError(f"unknown terrain {text!r}: choose one of {', '.join(TERRAINS)} "
+                                         "or give a terrain file FILE.toml")
+    try:
+        load(text)
+    except TerrainError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
+
+
 def run(args: argparse.Namespace) -> int:
     from offboard.sim.plant import SimulationError
+    from offboard.sim.terrain_file import TerrainError
     from offboard.sim.trial import MAX_DURATION_S, evaluate
 
     if args.duration > MAX_DURATION_S:
@@ -39,6 +59,8 @@ def run(args: argparse.Namespace) -> int:
         metrics = evaluate(design, args.terrain, args.duration, args.seed, args.power_model)
     except SimulationError as exc:
         raise CliError(f"the simulation of this design became unstable: {exc}", exit_code=1) from exc
+    except TerrainError as exc:  # a heightmap whose file cannot be read as one
+        raise CliError(str(exc)) from exc
     print(json.dumps(_finite(metrics), indent=args.indent, allow_nan=False))
     return 0
 

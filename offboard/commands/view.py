@@ -15,6 +15,7 @@ import sys
 import time
 from pathlib import Path
 
+from offboard.commands.evaluate import terrain_arg
 from offboard.sim.names import TERRAINS
 from shared.cli import CliError, non_negative_int, positive_float, positive_int
 from shared.design_io import read_design_arg
@@ -50,7 +51,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("design", help="design JSON file with a morphology section ('-' reads standard input)")
-    p.add_argument("--terrain", choices=TERRAINS, default="flat", help="terrain (default: flat)")
+    p.add_argument("--terrain", type=terrain_arg, default="flat", metavar="TERRAIN",
+                   help=f"terrain: {', '.join(TERRAINS)} or a terrain file FILE.toml (default: flat)")
     p.add_argument("--seed", type=non_negative_int, default=0, help="terrain seed (default: 0)")
 
 

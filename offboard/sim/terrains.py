@@ -1,96 +1,58 @@
-"""The four terrains, read from the data files in ``terrains/`` and turned into MJCF.
+"""Terrains as MJCF: the built-in four and any terrain file (``terrain_file``), built for a scene.
 
-Each ``terrains/NAME.json`` holds one terrain's parameters (``kind`` says how to build it):
-``plane`` (flat), ``heightfield`` (rough, random bumps drawn from the trial's seed), ``stairs``
-(boxes) and ``ramp`` (an inclined plane). Every terrain geom has contact ``priority`` 1, so its own
-friction is the contact's, whatever the whegs' (MuJoCo would otherwise take the larger of the two,
-and a slippery ramp under rubber tips would not be slippery).
+A terrain is named (``flat``, ``rough``, ``stairs``, ``ramp``: the files ``terrains/NAME.toml``)
+or given as the path of a terrain file. ``resolve`` turns either into a ``TerrainSpec``;
+``build_terrain`` makes its MJCF: ``flat`` a plane, ``slope`` an inclined plane, ``steps`` boxes,
+``bumps`` and ``heightmap`` a heightfield. Every terrain geom has contact ``priority`` 1, so its
+own friction is the contact's, whatever the whegs' (MuJoCo would otherwise take the larger of the
+two, and a slippery ramp under rubber tips would not be slippery).
 
 A terrain also gives the frame the robot starts in (``surface_origin``, ``surface_rotation``: the
-home pose is that frame lifted by the standing height) and the ``up`` direction tilt is measured
-from. Only ``rough`` depends on the seed; the others are the same for every seed.
+home pose is that frame lifted by the standing height; on a heightmap the origin sits on the
+highest point under the robot) and the ``up`` direction tilt is measured from. Only ``bumps``
+without a seed of their own depend on the trial's seed.
 """
 
 from __future__ import annotations
 
-import json
 import math
-from dataclasses import dataclass, field
-from pathlib import Path
-from typing import Any
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from offboard.sim import materials
 from offboard.sim.names import TERRAINS
+from offboard.sim.terrain_file import KINDS, TerrainError, TerrainSpec, builtin_path, load
 
-TERRAIN_DIR = Path(__file__).with_name("terrains")
-KINDS = ("plane", "heightfield", "stairs", "ramp")
+__all__ = ["TERRAINS", "KINDS", "TerrainError", "TerrainSpec", "TerrainScene", "load_terrain", "resolve",
+           "build_terrain", "heightfield_heights", "is_terrain_file"]
 HFIELD_NAME = "terrain_hfield"
+#: Bumps start this far behind the start (the robot never walks backwards further).
+BUMPS_X0_M = -0.5
+#: Half the robot's footprint (x, y) around the start, where a heightmap's start height is taken.
+START_FOOTPRINT_M = (0.15, 0.12)
 
 
-class TerrainError(ValueError):
-    """An unknown terrain name, or a terrain data file that is missing or malformed."""
-
-
-@dataclass(frozen=True)
-class TerrainSpec:
-    """One terrain's data file, decoded."""
-
-    name: str
-    kind: str
-    friction: float
-    description: str
-    params: dict[str, Any] = field(default_factory=dict)
-
-    def number(self, key: str) -> float:
-        try:
-            value = self.params[key]
-        except KeyError:
-            raise TerrainError(f"terrain {self.name!r}: data file lacks {key!r}") from None
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-            raise TerrainError(f"terrain {self.name!r}: {key!r} must be a finite number, got {value!r}")
-        return float(value)
-
-    def pair(self, key: str) -> tuple[float, float]:
-        value = self.params.get(key)
-        if (not isinstance(value, list) or len(value) != 2
-                or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)):
-            raise TerrainError(f"terrain {self.name!r}: {key!r} must be a pair of numbers, got {value!r}")
-        lo, hi = float(value[0]), float(value[1])
-        if not lo < hi:
-            raise TerrainError(f"terrain {self.name!r}: {key!r} must be increasing, got {value!r}")
-        return lo, hi
+def is_terrain_file(terrain: str) -> bool:
+    """Whether ``terrain`` names a terrain file rather than a built-in terrain."""
+    return terrain.endswith(".toml")
 
 
 def load_terrain(name: str) -> TerrainSpec:
-    """The terrain called ``name`` (one of ``TERRAINS``); raises ``TerrainError`` otherwise."""
-    if name not in TERRAINS:
-        raise TerrainError(f"unknown terrain {name!r}: choose one of {', '.join(TERRAINS)}")
-    path = TERRAIN_DIR / f"{name}.json"
-    try:
-        raw = json.loads(path.read_text())
-    except (OSError, ValueError) as exc:
-        raise TerrainError(f"terrain data file {path} cannot be read: {exc}") from exc
-    return terrain_from_dict(raw, source=str(path))
+    """The built-in terrain ``name`` (one of ``TERRAINS``) or the terrain file at the path ``name``."""
+    if not isinstance(name, str):
+        raise TerrainError(f"a terrain is a name or a file path, got {type(name).__name__}")
+    if name in TERRAINS:
+        return load(builtin_path(name))
+    if is_terrain_file(name):
+        return load(name)
+    raise TerrainError(f"unknown terrain {name!r}: choose one of {', '.join(TERRAINS)} or give a terrain file "
+                       "(FILE.toml)")
 
 
 def resolve(terrain: str | TerrainSpec) -> TerrainSpec:
-    """A terrain name's data file, or a ``TerrainSpec`` as given (calibration studies pass their own)."""
+    """A terrain name's or file's spec, or a ``TerrainSpec`` as given (studies pass their own)."""
     return terrain if isinstance(terrain, TerrainSpec) else load_terrain(terrain)
-
-
-def terrain_from_dict(raw: Any, source: str = "terrain") -> TerrainSpec:
-    if not isinstance(raw, dict):
-        raise TerrainError(f"{source}: a terrain must be a JSON object")
-    kind = raw.get("kind")
-    if kind not in KINDS:
-        raise TerrainError(f"{source}: kind must be one of {', '.join(KINDS)}, got {kind!r}")
-    friction = raw.get("friction")
-    if isinstance(friction, bool) or not isinstance(friction, (int, float)) or not 0.0 < friction < 10.0:
-        raise TerrainError(f"{source}: friction must be a number in (0, 10), got {friction!r}")
-    params = {k: v for k, v in raw.items() if k not in ("name", "kind", "friction", "description")}
-    return TerrainSpec(str(raw.get("name", source)), kind, float(friction), str(raw.get("description", "")), params)
 
 
 @dataclass
@@ -116,14 +78,19 @@ def _fmt(*values: float) -> str:
 def _friction(spec: TerrainSpec) -> str:
     # The contact parameters ride along with the friction on every terrain geom (priority 1 makes
     # the terrain's own values the contact's).
-    return (f'{_fmt(spec.friction, 0.005, 0.0001)}" solref="{_fmt(*materials.CONTACT_SOLREF)}"'
+    return (f'{_fmt(spec.friction * spec.friction_scale, 0.005, 0.0001)}" solref="{_fmt(*materials.CONTACT_SOLREF)}"'
             f' solimp="{_fmt(*materials.CONTACT_SOLIMP)}')
 
 
-def build_terrain(spec: TerrainSpec, seed: int = 0, hfield_source: str = "runtime") -> TerrainScene:
+def build_terrain(spec: TerrainSpec, seed: int = 0, hfield_source: str = "runtime",
+                  friction_scale: float = 1.0) -> TerrainScene:
     """MJCF for ``spec``. ``hfield_source``: ``runtime`` (the caller fills ``hfield_data`` after
-    compiling), ``inline`` (elevations in the XML) or ``file:NAME`` (a binary file to write beside)."""
-    builder = {"plane": _flat, "heightfield": _rough, "stairs": _stairs, "ramp": _ramp}[spec.kind]
+    compiling), ``inline`` (elevations in the XML) or ``file:NAME`` (a binary file to write beside).
+    ``friction_scale`` multiplies the terrain's friction (``SimParameters.ground_friction_scale``)."""
+    if spec.kind not in KINDS:
+        raise TerrainError(f"terrain {spec.name!r}: unknown kind {spec.kind!r}")
+    spec = replace(spec, friction_scale=float(friction_scale))
+    builder = {"flat": _flat, "slope": _slope, "steps": _steps, "bumps": _bumps, "heightmap": _heightmap}[spec.kind]
     return builder(spec, seed, hfield_source)
 
 
@@ -135,35 +102,78 @@ _GROUND_ASSETS = """
     <material name="ramp" rgba="0.55 0.65 0.75 1"/>"""
 
 
-def _flat(spec: TerrainSpec, seed: int, hfield_source: str) -> TerrainScene:
-    body = (f'    <geom name="floor" type="plane" size="0 0 0.05" material="groundplane" priority="1"'
+def _plane(spec: TerrainSpec, z: float = 0.0) -> str:
+    pos = f' pos="0 0 {z:.6g}"' if z else ""
+    return (f'    <geom name="floor" type="plane" size="0 0 0.05"{pos} material="groundplane" priority="1"'
             f' friction="{_friction(spec)}" contype="0" conaffinity="1"/>\n')
-    return TerrainScene(spec, _GROUND_ASSETS, body, (0.0, 0.0, 0.0), np.eye(3), (0.0, 0.0, 1.0))
 
 
-def heightfield_heights(spec: TerrainSpec, seed: int) -> tuple[np.ndarray, float, float, float, float]:
-    """(heights m, nrow x ncol, row 0 at -y), x0, x1, half width y, cell: the rough terrain's grid."""
-    x0, x1 = spec.pair("x_range_m")
-    half_y = spec.number("y_half_width_m")
-    cell = spec.number("cell_m")
-    max_h = spec.number("max_bump_height_m")
-    min_frac = spec.number("min_bump_height_fraction")
-    r_lo, r_hi = spec.pair("bump_radius_range_m")
-    density = spec.number("bumps_per_m2")
-    flat_until = spec.number("flat_start_until_x_m")
-    blend = spec.number("blend_length_m")
-    if not (cell > 0 and max_h > 0 and half_y > 0 and density >= 0 and blend > 0 and 0 <= min_frac <= 1):
-        raise TerrainError(f"terrain {spec.name!r}: heightfield parameters out of range")
+def _flat(spec: TerrainSpec, seed: int, hfield_source: str) -> TerrainScene:
+    return TerrainScene(spec, _GROUND_ASSETS, _plane(spec), (0.0, 0.0, 0.0), np.eye(3), (0.0, 0.0, 1.0))
+
+
+def _slope(spec: TerrainSpec, seed: int, hfield_source: str) -> TerrainScene:
+    a = math.radians(spec["angle_deg"])
+    # Rotating by -angle about y tilts +x uphill: x -> (cos a, 0, sin a), normal -> (-sin a, 0, cos a).
+    rotation = np.array([[math.cos(a), 0.0, -math.sin(a)],
+                         [0.0, 1.0, 0.0],
+                         [math.sin(a), 0.0, math.cos(a)]])
+    quat = _fmt(math.cos(-a / 2), 0.0, math.sin(-a / 2), 0.0)
+    body = (f'    <geom name="ramp" type="plane" size="0 0 0.05" quat="{quat}" material="ramp" priority="1"'
+            f' friction="{_friction(spec)}" contype="0" conaffinity="1"/>\n')
+    up = (-math.sin(a), 0.0, math.cos(a))
+    return TerrainScene(spec, _GROUND_ASSETS, body, (0.0, 0.0, 0.0), rotation, up)
+
+
+def _steps(spec: TerrainSpec, seed: int, hfield_source: str) -> TerrainScene:
+    count, rise, run = spec["count"], spec["rise_m"], spec["run_m"]
+    edge, half_w = spec["landing_m"], 0.5 * spec["width_m"]
+    top = count * rise
+    fr = _friction(spec)
+    if spec["direction"] == "down":
+        # The robot starts on the top landing; each tread is a box from the floor up to its own
+        # height, and the last drop lands on the floor.
+        treads = [(-1.0, edge, top)] + [(edge + (k - 1) * run, edge + k * run, top - k * rise) for k in range(1, count)]
+        start_z = top
+    else:
+        # The robot starts on the floor; the top step runs on as a landing 1 m long.
+        treads = [(edge + (k - 1) * run, edge + k * run + (1.0 if k == count else 0.0), k * rise)
+                  for k in range(1, count + 1)]
+        start_z = 0.0
+    lines = [_plane(spec).rstrip("\n")]
+    for k, (xa, xb, h) in enumerate(treads):
+        name = "landing" if (k == 0 and spec["direction"] == "down") else f"step_{k}"
+        lines.append(f'    <geom name="{name}" type="box" size="{_fmt(0.5 * (xb - xa), half_w, 0.5 * h)}"'
+                     f' pos="{_fmt(0.5 * (xa + xb), 0, 0.5 * h)}" material="terrain" priority="1"'
+                     f' friction="{fr}" contype="0" conaffinity="1"/>')
+    return TerrainScene(spec, _GROUND_ASSETS, "\n".join(lines) + "\n", (0.0, 0.0, start_z), np.eye(3),
+                        (0.0, 0.0, 1.0))
+
+
+def heightfield_heights(spec: TerrainSpec, seed: int) -> tuple[np.ndarray, float, float, float]:
+    """The bumps' grid: (heights m, nrow x ncol, row 0 at -y), x0, x1, half width y.
+
+    Cosine bells of the spec's radius range and heights between ``min_height_fraction`` and 1 of
+    ``height_m``, one per ``spacing_m`` squared on average, overlaps clipped at ``height_m``, level
+    under the start and blended in over ``blend_m``. A seed in the file fixes the ground; without
+    one the trial's ``seed`` draws it.
+    """
+    x0 = BUMPS_X0_M
+    x1 = x0 + spec["length_m"]
+    half_y = 0.5 * spec["width_m"]
+    cell = spec["cell_m"]
+    max_h = spec["height_m"]
+    r_lo, r_hi = spec["radius_m"]
     ncol = int(round((x1 - x0) / cell)) + 1
     nrow = int(round(2 * half_y / cell)) + 1
     xs = np.linspace(x0, x1, ncol)
     ys = np.linspace(-half_y, half_y, nrow)
-    rng = np.random.default_rng(seed)
-    n_bumps = int(round(density * (x1 - x0) * 2 * half_y))
+    rng = np.random.default_rng(seed if spec["seed"] is None else spec["seed"])
+    n_bumps = int(round((x1 - x0) * 2 * half_y / spec["spacing_m"] ** 2))
     cx = rng.uniform(x0, x1, n_bumps)
     cy = rng.uniform(-half_y, half_y, n_bumps)
     radius = rng.uniform(r_lo, r_hi, n_bumps)
-    height = max_h * rng.uniform(min_frac, 1.0, n_bumps)
+    height = max_h * rng.uniform(spec["min_height_fraction"], 1.0, n_bumps)
     heights = np.zeros((nrow, ncol))
     for bx, by, br, bh in zip(cx, cy, radius, height):
         # Each bump touches only the cells within its radius: add it on that window.
@@ -177,13 +187,57 @@ def heightfield_heights(spec: TerrainSpec, seed: int) -> tuple[np.ndarray, float
         heights[r0:r1, c0:c1] += np.where(d < 1.0, 0.5 * bh * (1.0 + np.cos(np.pi * np.minimum(d, 1.0))), 0.0)
     np.minimum(heights, max_h, out=heights)
     # Level under the start pose, blended in so there is no step at the edge.
-    u = np.clip((xs - flat_until) / blend, 0.0, 1.0)
+    u = np.clip((xs - spec["flat_start_m"]) / spec["blend_m"], 0.0, 1.0)
     heights *= (u * u * (3.0 - 2.0 * u))[None, :]
-    return heights, x0, x1, half_y, cell
+    return heights, x0, x1, half_y
 
 
-def _rough(spec: TerrainSpec, seed: int, hfield_source: str) -> TerrainScene:
-    heights, x0, x1, half_y, _ = heightfield_heights(spec, seed)
+def _bumps(spec: TerrainSpec, seed: int, hfield_source: str) -> TerrainScene:
+    heights, x0, x1, half_y = heightfield_heights(spec, seed)
+    return _hfield_scene(spec, heights, x0, x1, half_y, hfield_source)
+
+
+def read_heightmap(spec: TerrainSpec) -> np.ndarray:
+    """A heightmap file's values as an array, first row the +y edge; ``TerrainError`` naming ``path``."""
+    path = spec.heightmap_path()
+    where = f"terrain {spec.name!r}: path {str(path)!r}"
+    try:
+        if path.suffix.lower() == ".csv":
+            values = np.loadtxt(path, delimiter=",", dtype=float, ndmin=2)
+        else:
+            from PIL import Image
+
+            with Image.open(path) as image:
+                values = np.asarray(image.convert("I") if image.mode not in ("L", "I;16", "I") else image, dtype=float)
+    except (OSError, ValueError) as exc:
+        raise TerrainError(f"{where}: cannot be read as a {path.suffix.lower()[1:]} height map: {exc}") from None
+    if values.ndim != 2 or values.shape[0] < 2 or values.shape[1] < 2:
+        raise TerrainError(f"{where}: a height map needs at least 2 x 2 values, got shape {values.shape}")
+    if not np.isfinite(values).all():
+        raise TerrainError(f"{where}: every height must be a finite number")
+    return values
+
+
+def _heightmap(spec: TerrainSpec, seed: int, hfield_source: str) -> TerrainScene:
+    values = read_heightmap(spec)
+    span = float(values.max() - values.min())
+    rel = (values - values.min()) / span if span > 0 else np.zeros_like(values)
+    heights = rel[::-1] * spec["size_z_m"]  # the file's first row is the +y edge; ours is -y
+    x0 = spec["x_start_m"]
+    return _hfield_scene(spec, heights, x0, x0 + spec["size_x_m"], 0.5 * spec["size_y_m"], hfield_source)
+
+
+def _start_height(heights: np.ndarray, x0: float, x1: float, half_y: float) -> float:
+    nrow, ncol = heights.shape
+    xs = np.linspace(x0, x1, ncol)
+    ys = np.linspace(-half_y, half_y, nrow)
+    fx, fy = START_FOOTPRINT_M
+    window = heights[np.abs(ys) <= fy][:, np.abs(xs) <= fx]
+    return float(window.max()) if window.size else 0.0
+
+
+def _hfield_scene(spec: TerrainSpec, heights: np.ndarray, x0: float, x1: float, half_y: float,
+                  hfield_source: str) -> TerrainScene:
     nrow, ncol = heights.shape
     top = float(heights.max()) or 1e-6
     normalised = heights / top
@@ -201,48 +255,9 @@ def _rough(spec: TerrainSpec, seed: int, hfield_source: str) -> TerrainScene:
         raise ValueError(f"unknown heightfield source {hfield_source!r}")
     asset = _GROUND_ASSETS + f'\n    <hfield name="{HFIELD_NAME}" {source} size="{size}"/>'
     centre = 0.5 * (x0 + x1)
-    body = (f'    <geom name="floor" type="plane" size="0 0 0.05" pos="0 0 {-base:.6g}" material="groundplane"'
-            f' priority="1" friction="{_friction(spec)}" contype="0" conaffinity="1"/>\n'
-            f'    <geom name="rough" type="hfield" hfield="{HFIELD_NAME}" pos="{_fmt(centre, 0, 0)}"'
-            f' material="terrain" priority="1" friction="{_friction(spec)}" contype="0" conaffinity="1"/>\n')
-    return TerrainScene(spec, asset, body, (0.0, 0.0, 0.0), np.eye(3), (0.0, 0.0, 1.0),
-                        normalised, nrow, ncol)
+    body = (_plane(spec, -base)
+            + f'    <geom name="rough" type="hfield" hfield="{HFIELD_NAME}" pos="{_fmt(centre, 0, 0)}"'
+              f' material="terrain" priority="1" friction="{_friction(spec)}" contype="0" conaffinity="1"/>\n')
+    start = (0.0, 0.0, _start_height(heights, x0, x1, half_y))
+    return TerrainScene(spec, asset, body, start, np.eye(3), (0.0, 0.0, 1.0), normalised, nrow, ncol)
 
-
-def _stairs(spec: TerrainSpec, seed: int, hfield_source: str) -> TerrainScene:
-    steps = int(spec.number("steps"))
-    rise = spec.number("rise_m")
-    run = spec.number("run_m")
-    edge = spec.number("landing_edge_x_m")
-    back = spec.number("landing_back_x_m")
-    half_w = spec.number("half_width_m")
-    if not (steps >= 1 and rise > 0 and run > 0 and back < edge and half_w > 0):
-        raise TerrainError(f"terrain {spec.name!r}: stairs parameters out of range")
-    top = steps * rise
-    fr = _friction(spec)
-    lines = [f'    <geom name="floor" type="plane" size="0 0 0.05" material="groundplane" priority="1"'
-             f' friction="{fr}" contype="0" conaffinity="1"/>']
-    # Each tread is a box from the floor up to its own height; the last drop lands on the floor.
-    treads = [(back, edge, top)] + [(edge + (k - 1) * run, edge + k * run, top - k * rise) for k in range(1, steps)]
-    for k, (xa, xb, h) in enumerate(treads):
-        name = "landing" if k == 0 else f"step_{k}"
-        lines.append(f'    <geom name="{name}" type="box" size="{_fmt(0.5 * (xb - xa), half_w, 0.5 * h)}"'
-                     f' pos="{_fmt(0.5 * (xa + xb), 0, 0.5 * h)}" material="terrain" priority="1"'
-                     f' friction="{fr}" contype="0" conaffinity="1"/>')
-    return TerrainScene(spec, _GROUND_ASSETS, "\n".join(lines) + "\n", (0.0, 0.0, top), np.eye(3), (0.0, 0.0, 1.0))
-
-
-def _ramp(spec: TerrainSpec, seed: int, hfield_source: str) -> TerrainScene:
-    slope = spec.number("slope_deg")
-    if not 0.0 <= slope < 45.0:
-        raise TerrainError(f"terrain {spec.name!r}: slope_deg must be in [0, 45), got {slope}")
-    a = math.radians(slope)
-    # Rotating by -slope about y tilts +x uphill: x -> (cos a, 0, sin a), normal -> (-sin a, 0, cos a).
-    rotation = np.array([[math.cos(a), 0.0, -math.sin(a)],
-                         [0.0, 1.0, 0.0],
-                         [math.sin(a), 0.0, math.cos(a)]])
-    quat = _fmt(math.cos(-a / 2), 0.0, math.sin(-a / 2), 0.0)
-    body = (f'    <geom name="ramp" type="plane" size="0 0 0.05" quat="{quat}" material="ramp" priority="1"'
-            f' friction="{_friction(spec)}" contype="0" conaffinity="1"/>\n')
-    up = (-math.sin(a), 0.0, math.cos(a))
-    return TerrainScene(spec, _GROUND_ASSETS, body, (0.0, 0.0, 0.0), rotation, up)
