@@ -149,19 +149,19 @@ class StallWatchdog:
 class LegStallDetector:
     """Per leg: commanded motion without measured motion (see the module docstring).
 
-    Since the leg's reading last moved by more than ``max_motion_rad`` (about one and a half
-    steps of the 0.29 deg sensor), the motion its commands asked for (output ratio x
-    ``full_speed_rad_s`` x tick) is summed; at ``min_commanded_rad`` the leg is stalled. Measured on
-    the digital twin (nominal and the committed optimised designs, flat, rough, stairs and the 12
-    deg ramp, start-up included), a working leg was asked for at most 12.2 deg without moving (the
-    nominal robot pushing against the ramp); a jammed leg reads the same value throughout. Inside
+    Since the leg's reading last changed (any step of the 0.29 deg sensor), the motion its commands
+    asked for (output ratio x ``full_speed_rad_s`` x tick) is summed; at ``min_commanded_rad`` the
+    leg is stalled. Measured on the digital twin (``benchmarks/stall_margin.py``: the nominal and
+    ten optimised designs on flat, rough, stairs and the ramp, start-up included), a working leg
+    was asked for at most 19.8 deg without its reading changing (a long-legged design pushing into
+    the ramp), so the threshold is 1.3 times that; a jammed leg reads the same value throughout. Inside
     its blind arc a leg cannot be seen to stop, so there the check is the time blind: a leg whose
     commands since it went blind would have carried it across the arc ``blind_factor`` times over
     is stalled (a slow motor on a sagging battery crosses it on 1.4 times its commanded motion).
     """
 
     def __init__(self, legs: int, full_speed_rad_s: float, tick_s: float,
-                 min_commanded_rad: float = math.radians(14.0), max_motion_rad: float = math.radians(0.45),
+                 min_commanded_rad: float = math.radians(26.0), max_motion_rad: float = math.radians(0.1),
                  blind_arc_rad: float = DEAD_ZONE_HALF_WIDTH_RAD * 2.0, blind_factor: float = 2.5) -> None:
         self.rad_per_ratio = full_speed_rad_s * tick_s
         self.min_commanded_rad = min_commanded_rad

@@ -1,0 +1,140 @@
+"""How close working legs come to the runtime's leg-stall threshold, and how fast a jammed leg is caught.
+
+Part 1 runs the unmodified runtime (its stall check switched off) against the digital twin on
+simulated time, for each design and terrain, from rest (stand, then walk through the start-up
+ramp), and records per leg the most motion its commands asked for while its reading did not move
+(``LegStallDetector``'s measure): the threshold must sit above every figure here. Part 2 jams leg
+3 on the simulated bus at 40 moments of the gait cycle and prints how long the check took.
+
+    python benchmarks/stall_margin.py                      # nominal + committed designs, four terrains
+    python benchmarks/stall_margin.py --designs examples/optimised_flat.json --terrains flat --seconds 5
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+DEFAULT_DESIGNS = ["nominal", "examples/optimised_flat.json"] + sorted(
+    str(p.relative_to(ROOT)) for p in (ROOT / "docs" / "results_designs").glob("*.json"))
+
+
+def _max_asked_without_motion(job: tuple[str, str, float]) -> tuple[str, str, float, int, str]:
+    from firmware_py.config import RobotConfig
+    from firmware_py.runtime.robot import Runtime
+    from firmware_py.runtime.safety import LegStallDetector
+    from firmware_py.xl320.driver import ServoBus
+    from hil.serial_handlers import protocol_rhexsim
+    from hil.serial_handlers.protocol_rhexsim import unregister_bus, url_for
+    from hil.sim_time import PortTime, SimClock
+    from hil.twin import TwinBus, TwinWorld
+    from shared.controller import Mode
+    from shared.schema import load_design, nominal_design
+
+    name, terrain, seconds = job
+    clock = SimClock()
+    protocol_rhexsim.time = PortTime(clock)
+    design = nominal_design() if name == "nominal" else load_design(ROOT / name, require_morphology=True)
+    world = TwinWorld.from_design(design, terrain)
+    url = url_for(TwinBus(world, clock=clock))
+    driver = ServoBus.open(url)
+    config = RobotConfig()
+    runtime = Runtime(config, driver, design, clock=clock, sleep=clock.sleep)
+    loop = runtime.loop
+    probe = LegStallDetector(6, config.gains.full_speed_rad_s, config.gains.tick_s,
+                             min_commanded_rad=math.inf, blind_factor=math.inf)
+    loop.leg_stall = probe
+    period = 1.0 / config.rate_hz
+    loop.setup("stop")
+    loop.set_mode(clock.now, Mode.WALK)
+    worst, worst_leg = 0.0, 0
+    for _ in range(int(round(seconds / period))):
+        clock.now += period
+        loop.step(clock.now)
+        for i, (asked, anchor) in enumerate(zip(probe._asked, probe._anchor)):
+            if anchor is not None and asked > worst:
+                worst, worst_leg = asked, i + 1
+    fault = loop.fault.kind if loop.fault is not None else "-"
+    driver.close()
+    unregister_bus(url.split("://", 1)[1])
+    return name, terrain, math.degrees(worst), worst_leg, fault
+
+
+def _jam_reaction(after_s: float) -> tuple[float, float, bool]:
+    from firmware_py.config import RobotConfig
+    from firmware_py.runtime.robot import Runtime
+    from firmware_py.xl320.driver import ServoBus
+    from hil.bus_faults import parse_fault
+    from hil.bus_sim import SimulatedBus, default_world
+    from hil.serial_handlers import protocol_rhexsim
+    from hil.serial_handlers.protocol_rhexsim import unregister_bus, url_for
+    from hil.sim_time import PortTime, SimClock
+    from shared.schema import nominal_design
+
+    clock = SimClock()
+    protocol_rhexsim.time = PortTime(clock)
+    world = default_world(range(1, 7), initial_angles_rad=dict.fromkeys(range(1, 7), math.radians(150.0)))
+    sim = SimulatedBus(world=world, clock=clock)
+    url = url_for(sim)
+    driver = ServoBus.open(url)
+    config = RobotConfig()
+    loop = Runtime(config, driver, nominal_design(), clock=clock, sleep=clock.sleep).loop
+    period = 1.0 / config.rate_hz
+
+    def tick() -> None:
+        clock.now += period
+        loop.step(clock.now)
+
+    loop.setup("walk")
+    for _ in range(int(round((config.start_ramp_s + after_s) / period))):
+        tick()
+    blind = loop.readings[2] is None
+    sim.add_fault(parse_fault("stuck@3"))
+    start = clock.now
+    for _ in range(400):
+        tick()
+        if loop.fault is not None:
+            break
+    driver.close()
+    unregister_bus(url.split("://", 1)[1])
+    return after_s, clock.now - start, blind
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--designs", nargs="+", default=DEFAULT_DESIGNS)
+    ap.add_argument("--terrains", nargs="+", default=["flat", "rough", "stairs", "ramp"])
+    ap.add_argument("--seconds", type=float, default=10.0)
+    ap.add_argument("--workers", type=int, default=2)
+    args = ap.parse_args()
+    from firmware_py.runtime.safety import LegStallDetector
+
+    threshold = math.degrees(LegStallDetector(6, 1.0, 1.0).min_commanded_rad)
+    jobs = [(d, t, args.seconds) for d in args.designs for t in args.terrains]
+    print(f"1. most motion asked of a working leg without a reading change (threshold {threshold:g} deg)")
+    print(f"{'design':40s} {'terrain':7s} {'deg':>6s} leg fault")
+    overall = 0.0
+    with ProcessPoolExecutor(args.workers) as pool:
+        for name, terrain, deg, leg, fault in pool.map(_max_asked_without_motion, jobs):
+            overall = max(overall, deg)
+            print(f"{name:40s} {terrain:7s} {deg:6.1f} {leg:3d} {fault}")
+        print(f"worst {overall:.1f} deg: the threshold is {threshold / overall:.2f}x that")
+        print("2. a leg jammed at moments of the gait cycle (nominal gait, free motors on the simulated bus)")
+        reactions = list(pool.map(_jam_reaction, [0.05 * i for i in range(40)]))
+    seen = sorted(t for _, t, blind in reactions if not blind)
+    blind = sorted(t for _, t, b in reactions if b)
+    print(f"  visible: {len(seen)} moments, caught in {seen[0] * 1e3:.0f}-{seen[-1] * 1e3:.0f} ms "
+          f"(median {seen[len(seen) // 2] * 1e3:.0f} ms, {sum(t <= 0.1 for t in seen)} within 100 ms)")
+    if blind:
+        print(f"  inside the blind arc: {len(blind)} moments, caught in {blind[0] * 1e3:.0f}-{blind[-1] * 1e3:.0f} ms")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
