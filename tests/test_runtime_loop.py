@@ -415,3 +415,15 @@ def test_low_battery_from_the_power_sensor_stops_the_legs_and_energy_is_counted(
         sensor.close()
     assert r.rt.loop.fault.kind == "battery" and "power sensor" in r.rt.loop.fault.detail
     assert r.rt.loop.mode == "stop"
+
+
+def test_a_servo_that_does_not_answer_is_warned_about_once_by_its_leg(rig, caplog):
+    import logging
+
+    r = rig(faults=[parse_fault("silent@2")])
+    with caplog.at_level(logging.INFO, logger="firmware_py.runtime.loop"):
+        r.rt.loop.setup("walk")
+        r.seconds(1.0)
+    setup_lines = [rec.getMessage() for rec in caplog.records if "retrying" in rec.getMessage()]
+    assert len(setup_lines) == 1 and "servo 2 (middle_left)" in setup_lines[0]
+    assert r.rt.loop.fault is not None and r.rt.loop.fault.kind == "bus"

@@ -30,6 +30,7 @@ from firmware_py.runtime.commands import CommandQueue
 from firmware_py.runtime.safety import BatteryMonitor, Fault, LegStallDetector, StallWatchdog
 from firmware_py.runtime.servo_bus import ServoBusProtocol, ServoHealth
 from firmware_py.runtime.timing import FixedRateTimer, percentile
+from firmware_py.telemetry.recorder import NullRecorder
 from firmware_py.xl320.errors import ServoAlertError
 from shared.controller import Mode, RobotController
 from shared.link import messages
@@ -55,11 +56,14 @@ class ControlLoop:
     """The fixed-rate loop with its modes and safety; see the module docstring."""
 
     def __init__(self, config: RobotConfig, bus: ServoBusProtocol, design: Design, *, sampler: Any = None,
-                 clock: Callable[[], float] = time.monotonic, sleep: Callable[[float], None] = time.sleep) -> None:
+                 clock: Callable[[], float] = time.monotonic, sleep: Callable[[float], None] = time.sleep,
+                 recorder: Any = None) -> None:
         self.config = config
         self.bus = bus
         self.design = design
         self.sampler = sampler
+        #: ``firmware_py.telemetry`` recorder: one call per tick (it only queues), events on modes and faults.
+        self.recorder = recorder if recorder is not None else NullRecorder()
         self.clock = clock
         self._sleep = sleep
         self.ids = config.servo_ids
@@ -144,10 +148,13 @@ class ControlLoop:
             except BusError as exc:
                 # Servos boot a little after the companion computer at power-up, and a busy
                 # computer can miss a reply: try again for a while before calling it a fault.
+                sid = getattr(exc, "servo_id", None)
+                who = self.servo_name(sid) if sid is not None else "servo bus"
                 if t >= deadline or self._shutdown:
-                    self.latch("bus", f"servo setup failed: {exc}", t)
+                    self.latch("bus", f"servo setup failed: {who}: {exc}", t)
                     return
-                log.info("servo setup: %s; retrying", exc)
+                self.warnings.warning(f"setup:{sid}", "servo setup: %s: %s; retrying for up to %g s",
+                                      who, exc, SETUP_RETRY_S)
                 self._sleep(0.1)
         if start_mode is not Mode.STOP:
             try:
@@ -164,11 +171,13 @@ class ControlLoop:
         if self.watchdog.consume_trip():
             self._after_stall(t)
         self._check_power(t)
+        readings_before = self.readings
         if self.controller.mode is not Mode.STOP:
             self._control(t)
         if self._tick_count % self.config.health_every_ticks == 0:
             self._read_health(t)
         self._check_link_watchdog(t)
+        self.recorder.tick(self, t, self._tick_count, self.readings is not readings_before)
         self.watchdog.kick(self.clock())
         i = self._work_n % WORK_WINDOW
         self._work_s[i] = time.perf_counter() - wall0
@@ -249,6 +258,7 @@ class ControlLoop:
                 self._bus_failure(exc, t)
             return
         self.servo_health[sid] = health
+        self.recorder.health(t, health)
         reason = self.battery.update("servos", health.voltage_v, t)
         if reason and self.fault is None:
             self.latch("battery", reason, t)
@@ -265,6 +275,7 @@ class ControlLoop:
         if reading is None or reading is self._last_power_reading:
             return
         self._last_power_reading = reading
+        self.recorder.power(t, reading)
         reason = self.battery.update("power sensor", reading.voltage_v, t)
         if reason and self.fault is None:
             self.latch("battery", reason, t)
@@ -292,10 +303,12 @@ class ControlLoop:
 
     def enter(self, mode: Mode, t: float) -> None:
         """Switch the legs to ``mode`` now (loop thread); raises ``BusError`` if the servos do not take it."""
+        previous = str(self.controller.mode)
         if mode is Mode.STOP:
             self._stop_legs()
             self.controller.stop()
             self.watchdog.arm(False)
+            self.recorder.event("mode", t, mode=str(mode), previous=previous)
             return
         if not self.torque_on:
             self.bus.set_torque(self.ids, True)
@@ -309,6 +322,7 @@ class ControlLoop:
             self.controller.stand()
         self.leg_stall.reset()
         self.watchdog.arm(True)
+        self.recorder.event("mode", t, mode=str(mode), previous=previous)
 
     def _configure(self) -> None:
         self.bus.configure_wheel_mode(self.ids, return_delay_s=self.config.return_delay_s)
@@ -337,6 +351,7 @@ class ControlLoop:
         self.fault = fault
         self.fault_history = (self.fault_history + [fault])[-FAULT_HISTORY:]
         log.error("FAULT %s: %s; legs stopped", kind, detail)
+        self.recorder.event("fault", t, fault=kind, detail=detail, mode="stop")
         self._stop_legs()
         self.controller.stop()
         self.watchdog.arm(False)
@@ -356,6 +371,7 @@ class ControlLoop:
         except BusError as exc:
             raise Refusal(messages.FAULT, f"cannot clear the {fault.kind} fault: {exc}") from exc
         log.info("fault cleared: %s: %s", fault.kind, fault.detail)
+        self.recorder.event("fault_cleared", t, fault=fault.kind, detail=fault.detail)
         self.fault = None
         self.consecutive_bus_failures = 0
         self.blind_ticks = 0
