@@ -11,7 +11,10 @@ from shared.link.errors import LinkError
 
 COMMANDS = (
     "firmware_py.commands.preview",
+    "firmware_py.commands.ports",
     "firmware_py.commands.scan",
+    "firmware_py.commands.setup",
+    "firmware_py.commands.zero",
     "firmware_py.commands.power",
     "firmware_py.commands.run",
 )

@@ -24,7 +24,7 @@ def test_unit_runs_the_runtime_with_arguments_it_accepts():
     argv = shlex.split(unit["Service"]["ExecStart"])
     assert argv[0].endswith("/rhex-robot") and argv[1] == "run"
     args = build_parser("rhex-robot", "", COMMANDS).parse_args(argv[1:])
-    assert args.bus == "/dev/ttyUSB0" and args.power.startswith("ina226:")
+    assert args.bus == "/dev/rhex-servo-bus" and args.power.startswith("ina226:")
     assert args.config == "/etc/rhex/robot.toml"
 
 

@@ -104,6 +104,12 @@ def run(args: argparse.Namespace) -> int:
     auth = RobotAuth(key, store, insecure=key is None)
     if key is not None and store.counter_warning:
         warnings.append(store.counter_warning)
+    # An FTDI adapter left at its 16 ms latency timer delays every reply past the reply timeout.
+    from firmware_py.xl320.latency import latency_warning
+
+    slow_adapter = latency_warning(args.bus)
+    if slow_adapter:
+        warnings.append(slow_adapter)
     for w in warnings:
         log.warning("%s", w)
 
@@ -138,7 +144,14 @@ def run(args: argparse.Namespace) -> int:
                  transport.description, " (authenticated)" if key else "", store.directory)
         if shutdown_requested:
             runtime.request_shutdown()
-        safe = runtime.run(args.start_mode)
+        # Under systemd (Type=notify): READY=1 at the first tick, WATCHDOG=1 while the loop ticks.
+        from firmware_py.sd_notify import LoopSupervisor, Notifier
+
+        supervisor = LoopSupervisor(Notifier(), lambda: runtime.loop.timer.ticks).start()
+        try:
+            safe = runtime.run(args.start_mode)
+        finally:
+            supervisor.stop()
     finally:
         if server is not None:
             server.stop()
