@@ -21,6 +21,7 @@ import os
 import sys
 import traceback
 from collections.abc import Callable, Sequence
+from pathlib import Path
 
 from shared import logs
 from shared.schema import DesignError
@@ -151,6 +152,40 @@ def non_negative_int(text: str) -> int:
     if value < 0:
         raise argparse.ArgumentTypeError(f"{text!r} must be >= 0")
     return value
+
+
+#: Serial baud rates a port can be asked for (the XL-320's fastest is 4.5 Mbps).
+MIN_BAUD, MAX_BAUD = 50, 20_000_000
+
+
+def int_range(lo: int, hi: int) -> Callable[[str], int]:
+    """An argparse type: a whole number from ``lo`` to ``hi``."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text[:40]!r} is not a whole number") from None
+        if not lo <= value <= hi:
+            raise argparse.ArgumentTypeError(f"{text[:40]!r} is out of range: allowed {lo} .. {hi}")
+        return value
+
+    parse.__name__ = f"int_{lo}_{hi}"
+    return parse
+
+
+def baud_rate(text: str) -> int:
+    """A serial baud rate: a whole number from ``MIN_BAUD`` to ``MAX_BAUD``."""
+    return int_range(MIN_BAUD, MAX_BAUD)(text)
+
+
+def output_folder(path: str | Path, option: str = "--out") -> Path:
+    """``path`` as a folder to write into; ``CliError`` if it, or a folder above it, is a file."""
+    path = Path(path)
+    for where in (path, *path.parents):
+        if where.exists() and not where.is_dir():
+            raise CliError(f"{option} {path}: {where} exists and is not a folder")
+    return path
 
 
 def finite_float(text: str) -> float:

@@ -350,8 +350,8 @@ def parse_design_json(text: str | bytes, require_morphology: bool = False, sourc
     """Decode JSON text within ``shared.json_limits`` and validate it: a NaN, an infinity or an
     overlong integer is a problem of its field, listed with every other problem."""
     if len(text) > MAX_DESIGN_FILE_BYTES:
-        raise DesignError([Problem("(file)", None, f"{len(text)} bytes; a design file is at most "
-                                                   f"{MAX_DESIGN_FILE_BYTES} bytes")], source)
+        raise DesignError([Problem("(file)", None, f"larger than {MAX_DESIGN_FILE_BYTES} bytes: not a design file")],
+                          source)
     try:
         obj = json_limits.parse(text)
     except json_limits.JsonLimitError as exc:

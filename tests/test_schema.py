@@ -245,7 +245,7 @@ def test_meta_is_bounded_in_encoded_size_and_nesting():
 def test_design_file_too_large_is_refused_before_decoding(tmp_path):
     path = tmp_path / "big.json"
     path.write_bytes(b" " * (schema.MAX_DESIGN_FILE_BYTES + 1))
-    with pytest.raises(DesignError, match="at most"):
+    with pytest.raises(DesignError, match="larger than"):
         schema.load_design(path)
 
 

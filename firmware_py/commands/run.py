@@ -16,7 +16,7 @@ import signal
 import sys
 from pathlib import Path
 
-from shared.cli import CliError, positive_float
+from shared.cli import CliError, baud_rate, positive_float
 
 log = logging.getLogger(__name__)
 
@@ -54,7 +54,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--insecure", action="store_true",
                    help="accept unauthenticated link requests (no key): anyone who can reach the link can push, walk "
                         "and stop the robot (also [link] insecure = true)")
-    p.add_argument("--link-baud", type=int, default=None, help="link serial baud rate (default: config, 115200)")
+    p.add_argument("--link-baud", type=baud_rate, default=None, help="link serial baud rate (default: config, 115200)")
     p.set_defaults(func=run)
 
 

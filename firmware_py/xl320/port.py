@@ -99,7 +99,8 @@ class SerialPortHandler(PortHandler):
             kwargs["exclusive"] = True
         try:
             self.ser = serial.serial_for_url(self.port_name, **kwargs)
-        except (serial.SerialException, ValueError, OSError) as exc:
+        # pyserial's URL handlers raise KeyError for an unknown option value (loop://?logging=x).
+        except (serial.SerialException, ValueError, OSError, KeyError, OverflowError, TypeError) as exc:
             raise PortError(f"cannot open servo bus {self.port_name!r}: {exc}") from exc
         self.is_open = True
         self.ser.reset_input_buffer()

@@ -12,7 +12,7 @@ import argparse
 import logging
 from pathlib import Path
 
-from shared.cli import CliError, non_negative_int, positive_float, positive_int
+from shared.cli import CliError, non_negative_int, output_folder, positive_float, positive_int
 
 from .optimize import METHOD_NAMES, POWER_MODEL_NAMES
 
@@ -64,8 +64,8 @@ def _out_dir(args: argparse.Namespace) -> Path:
     if isinstance(args.resume, str):
         if args.out and Path(args.out) != Path(args.resume):
             raise CliError(f"--resume {args.resume} and --out {args.out} name different folders")
-        return Path(args.resume)
-    return Path(args.out or DEFAULT_OUT)
+        return output_folder(args.resume, "--resume")
+    return output_folder(args.out or DEFAULT_OUT)
 
 
 def run_campaign_command(args: argparse.Namespace) -> int:

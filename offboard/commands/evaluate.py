@@ -7,7 +7,7 @@ import json
 import math
 
 from offboard.sim.names import POWER_MODELS, TERRAINS
-from shared.cli import CliError, non_negative_int, positive_float
+from shared.cli import CliError, int_range, non_negative_int, positive_float
 from shared.design_io import read_design_arg
 
 
@@ -26,7 +26,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="what mean_power_w, energy_j and efficiency_m_per_j use: electrical (supply power), "
                         "mechanical (positive tau x omega) or paper (signed tau x omega) (default: electrical)")
     p.add_argument("--seed", type=non_negative_int, default=0, help="terrain seed (rough); same seed, same metrics (default: 0)")
-    p.add_argument("--indent", type=int, default=None, help="pretty-print the JSON with this indent")
+    p.add_argument("--indent", type=int_range(0, 16), default=None, help="pretty-print the JSON with this indent")
     p.set_defaults(func=run)
 
 

@@ -19,7 +19,7 @@ import time
 from typing import Any
 
 from offboard.commands import link_text
-from shared.cli import CliError, positive_float
+from shared.cli import CliError, baud_rate, positive_float
 
 log = logging.getLogger(__name__)
 
@@ -34,7 +34,7 @@ def _link_args(p: argparse.ArgumentParser, timeout_s: float = 2.0) -> None:
                    help="the robot's link: a serial port (/dev/ttyUSB0), the pty path 'rhex-robot run --link pty' "
                         "printed, socket://HOST:PORT, or can://INTERFACE/CHANNEL")
     p.add_argument("--key", default=None, metavar="FILE", help="pre-shared key file, if the robot requires one")
-    p.add_argument("--baud", type=int, default=115200, help="serial baud rate (default 115200)")
+    p.add_argument("--baud", type=baud_rate, default=115200, help="serial baud rate (default 115200)")
     p.add_argument("--timeout", type=positive_float, default=timeout_s,
                    help=f"seconds to wait for each reply (default {timeout_s:g})")
 

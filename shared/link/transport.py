@@ -77,7 +77,9 @@ class SerialTransport(Transport):
         options = {} if "://" in url else {"exclusive": True}
         try:
             self._port = serial.serial_for_url(url, baudrate=baud, timeout=_READ_SLICE_S, write_timeout=2.0, **options)
-        except (serial.SerialException, OSError, ValueError) as exc:
+        # pyserial's URL handlers raise KeyError for an unknown option value (loop://?logging=x), and
+        # termios OverflowError for an absurd baud rate.
+        except (serial.SerialException, OSError, ValueError, KeyError, OverflowError, TypeError) as exc:
             if getattr(exc, "errno", None) in (errno.EAGAIN, errno.EWOULDBLOCK):
                 raise TransportError(f"cannot open link port {url!r}: another program holds it (the robot runtime on "
                                      "its servo bus, or another laptop command); left untouched") from exc
