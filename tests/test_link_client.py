@@ -89,3 +89,14 @@ def test_an_authenticated_replay_refusal_still_moves_the_client_above_the_robots
     server.auth.highest = server.auth.reserved = 2**60
     assert "pong" in client.ping()
     assert server.auth.highest > 2**60
+
+
+def test_a_request_too_large_for_one_frame_is_a_clear_error_before_anything_is_sent():
+    from shared.link.client import RequestTooLargeError
+    from shared.schema import nominal_design
+
+    server, wire, client = _rig()
+    big = nominal_design().with_meta(notes="n" * 9000)  # built in code, past the file check
+    with pytest.raises(RequestTooLargeError, match="meta") as info:
+        client.push(big)
+    assert "8192" in str(info.value) and server.stats.frames == 0

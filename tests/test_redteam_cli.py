@@ -212,3 +212,17 @@ def test_absurd_numbers_in_options_are_refused_at_parse_time(capsys, main, argv,
             main([*argv, value])
         err = capsys.readouterr().err
         assert info.value.code == 2 and "error:" in err.splitlines()[-1] and "Traceback" not in err, (argv, value)
+
+
+def test_push_of_a_design_too_large_for_a_frame_is_exit_2_naming_meta(tmp_path, capsys):
+    path = _design_file(tmp_path, "huge_meta")
+    assert codesign_main(["push", path, "--link", "/dev/no-such-link"]) == 2
+    line = _one_line_error(capsys, "rhex-codesign")
+    assert "meta" in line and "bytes" in line
+
+
+def test_push_of_a_design_with_nan_lists_that_field_and_the_others(tmp_path, capsys):
+    path = _design_file(tmp_path, "nan")
+    assert codesign_main(["push", path, "--link", "/dev/no-such-link"]) == 2
+    line = _one_line_error(capsys, "rhex-codesign")
+    assert "gait.period_s: must be a finite number" in line and "morphology.wheg_thickness_mm" in line

@@ -107,7 +107,7 @@ def _client(args: argparse.Namespace) -> Any:
 def _call(args: argparse.Namespace, fn: Any, refused: Any = None) -> Any:
     """Run ``fn(client)``, turning refusals and timeouts into one line and their exit status;
     ``refused(exc)`` may give the line of a refusal (None: the default)."""
-    from shared.link.errors import LinkTimeoutError, RefusedError, TransportError
+    from shared.link.errors import LinkError, LinkTimeoutError, RefusedError, TransportError
     from shared.link.peer import NotALinkError
 
     client = _client(args)
@@ -120,7 +120,7 @@ def _call(args: argparse.Namespace, fn: Any, refused: Any = None) -> Any:
         raise CliError(str(exc), EXIT_TIMEOUT) from exc
     except NotALinkError as exc:
         raise CliError(f"{exc}; --link takes the path 'rhex-robot run' printed (LINK ...)") from exc
-    except TransportError as exc:
+    except (TransportError, LinkError) as exc:
         raise CliError(str(exc)) from exc
     finally:
         client.close()

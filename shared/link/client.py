@@ -27,14 +27,18 @@ from typing import Any
 
 from shared.link import messages
 from shared.link.auth import ClientAuth, load_key
-from shared.link.errors import AuthError, FrameError, LinkTimeoutError, MessageError, RefusedError
-from shared.link.framing import DELIMITER, FrameDecoder, encode_frame
+from shared.link.errors import AuthError, FrameError, LinkError, LinkTimeoutError, MessageError, RefusedError
+from shared.link.framing import DELIMITER, MAX_PAYLOAD, FrameDecoder, encode_frame
 from shared.link.messages import Request
 from shared.link.peer import NotALinkError, PeerCheck
 from shared.link.transport import DEFAULT_BAUD, Transport, open_transport
-from shared.schema import Design
+from shared.schema import MAX_META_BYTES, Design
 
 DEFAULT_TIMEOUT_S = 2.0
+
+
+class RequestTooLargeError(LinkError, ValueError):
+    """A request does not fit one link frame (a design file's own check keeps any valid design inside)."""
 
 
 class LinkClient:
@@ -93,6 +97,10 @@ class LinkClient:
             self._next_id = (self._next_id + 1) % 2**63
             message = messages.encode_request(Request(kind, rid, body or {}))
             counter, payload = self.auth.seal_request(message, at_least)
+            if len(payload) > MAX_PAYLOAD:
+                what = f" (a design's meta is at most {MAX_META_BYTES} bytes once encoded)" if kind == "push" else ""
+                raise RequestTooLargeError(f"the {kind} request is {len(payload)} bytes; one link frame carries at "
+                                           f"most {MAX_PAYLOAD}{what}")
             self.transport.write(DELIMITER + encode_frame(payload))
             outcome = self._await(rid, counter, notes)
             if outcome is None:
