@@ -143,14 +143,21 @@ def positive_int(text: str) -> int:
     return value
 
 
+#: Largest whole number an option takes: the files a run keeps read integers of at most 20 digits
+#: back (``shared.json_limits``), so a seed beyond this could not be resumed.
+MAX_WHOLE_NUMBER = 2**64 - 1
+
+
 def non_negative_int(text: str) -> int:
-    """A whole number >= 0 (seeds: numpy's generators refuse negative ones)."""
+    """A whole number from 0 to 2^64 - 1 (seeds: numpy's generators refuse negative ones)."""
     try:
         value = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+        raise argparse.ArgumentTypeError(f"{text[:40]!r} is not a whole number") from None
     if value < 0:
         raise argparse.ArgumentTypeError(f"{text!r} must be >= 0")
+    if value > MAX_WHOLE_NUMBER:
+        raise argparse.ArgumentTypeError(f"{text[:40]!r} is too large: at most 2^64 - 1")
     return value
 
 

@@ -226,3 +226,34 @@ def test_push_of_a_design_with_nan_lists_that_field_and_the_others(tmp_path, cap
     assert codesign_main(["push", path, "--link", "/dev/no-such-link"]) == 2
     line = _one_line_error(capsys, "rhex-codesign")
     assert "gait.period_s: must be a finite number" in line and "morphology.wheg_thickness_mm" in line
+
+
+def test_run_files_tampered_with_hostile_json_are_refused_on_resume_in_one_line(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert codesign_main(["optimize", "--evaluator", SYNTHETIC, "--method", "random", "--trials", "2", "--no-export",
+                          "--quiet", "--workers", "1", "--out", str(out)]) == 0
+    capsys.readouterr()
+    good = (out / "trials.jsonl").read_bytes()
+    for hostile in (b'{"index": ' + b"9" * 400 + b"}\n", b'{"x": ' + b"[" * 100_000 + b"]" * 100_000 + b"}\n"):
+        (out / "trials.jsonl").write_bytes(good + hostile)
+        assert codesign_main(["optimize", "--resume", str(out), "--trials", "3", "--quiet"]) == 2
+        _one_line_error(capsys, "rhex-codesign")
+    (out / "trials.jsonl").write_bytes(good)
+    (out / "run.json").write_text('{"schema": ' + "[" * 100_000 + "]" * 100_000 + "}")
+    assert codesign_main(["optimize", "--resume", str(out), "--quiet"]) == 2
+    _one_line_error(capsys, "rhex-codesign")
+
+
+def test_campaign_file_tampered_with_hostile_json_is_refused_on_resume_in_one_line(tmp_path, capsys):
+    out = tmp_path / "c"
+    out.mkdir()
+    (out / "campaign.json").write_text('{"trials": ' + "9" * 400 + "}")
+    assert codesign_main(["campaign", "--resume", str(out), "--quiet"]) == 2
+    _one_line_error(capsys, "rhex-codesign")
+
+
+@pytest.mark.parametrize("command", ["optimize", "campaign", "evaluate"])
+def test_a_seed_past_what_a_run_can_read_back_is_refused(capsys, command):
+    with pytest.raises(SystemExit) as info:
+        codesign_main([command, *(["examples/nominal.json"] if command == "evaluate" else []), "--seed", "9" * 30])
+    assert info.value.code == 2 and "too large" in capsys.readouterr().err

@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from offboard.opt.runlog import finite_number, json_safe
+from shared import json_limits
 from shared.durable import AppendLog, Lines, read_lines
 from shared.schema import Design
 
@@ -104,7 +105,7 @@ def _parse(path: Path) -> tuple[list[CellRecord], Lines]:
     records = []
     for number, raw in lines.numbered:
         try:
-            records.append(CellRecord.from_dict(json.loads(raw)))
+            records.append(CellRecord.from_dict(json_limits.loads(raw)))
         except (ValueError, UnicodeDecodeError) as exc:
             raise CellLogError(f"{path}:{number}: not a cross-evaluation cell: {exc}") from exc
     return records, lines

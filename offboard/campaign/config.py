@@ -9,7 +9,6 @@ grow (studies then continue) and ``cross_seeds`` may change (finished cells are 
 from __future__ import annotations
 
 import importlib
-import json
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
@@ -17,6 +16,7 @@ from typing import Any
 
 from offboard.opt.errors import OptimiseError
 from offboard.opt.study import DEFAULT_EVALUATOR, StudyConfig
+from shared import json_limits
 from shared.durable import write_json_atomic
 
 from .errors import CampaignResumeError, CampaignSettingsError
@@ -146,7 +146,7 @@ def crosseval_seeds(config: CampaignConfig, terrain: str, seeded: frozenset[str]
 def read_campaign(out_dir: Path) -> CampaignConfig:
     path = out_dir / CAMPAIGN_FILE
     try:
-        obj = json.loads(path.read_text())
+        obj = json_limits.loads(path.read_text())
     except FileNotFoundError:
         raise CampaignResumeError(f"{out_dir}: no campaign to resume (no {CAMPAIGN_FILE})") from None
     except (OSError, ValueError) as exc:

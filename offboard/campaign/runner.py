@@ -21,7 +21,6 @@ campaign killed with SIGKILL loses only what was running.
 
 from __future__ import annotations
 
-import json
 import logging
 import time
 from collections.abc import Mapping, Sequence
@@ -40,6 +39,7 @@ from offboard.opt.study import (
     nominal_settings,
     run_study,
 )
+from shared import json_limits
 from shared.durable import atomic_write, write_json_atomic
 from shared.schema import Design, nominal_design
 
@@ -69,8 +69,8 @@ def study_state(spec: StudySpec, folder: Path) -> tuple[str, StudyOutcome | None
     if not (folder / RUN_FILE).exists() and not (folder / LOG_FILE).exists():
         return STATE_NEW, None
     try:
-        summary = json.loads((folder / "summary.json").read_text())
-        nominal = json.loads((folder / "nominal.json").read_text())
+        summary = json_limits.loads((folder / "summary.json").read_text())
+        nominal = json_limits.loads((folder / "nominal.json").read_text())
     except (OSError, ValueError):
         return STATE_PARTIAL, None
     if not isinstance(summary, dict) or summary.get("config") != json_safe(config.to_dict()):

@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from offboard.opt.runlog import json_safe
+from shared import json_limits
 from shared.durable import AppendLog, read_lines
 
 SESSIONS_FILE = "sessions.jsonl"
@@ -29,7 +30,7 @@ def read_sessions(out: Path) -> list[dict[str, Any]]:
     lines = []
     for _, raw in read_lines(out / SESSIONS_FILE).numbered:
         try:
-            obj = json.loads(raw)
+            obj = json_limits.loads(raw)
         except ValueError:
             continue
         if isinstance(obj, dict):

@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from shared import json_limits
 from shared.durable import AppendLog, Lines, read_lines
 
 from .errors import RunLogError
@@ -169,7 +170,7 @@ def read_log(path: str | Path) -> LogContents:
     seen: set[int] = set()
     for number, raw in lines.numbered:
         try:
-            record = TrialRecord.from_dict(json.loads(raw))
+            record = TrialRecord.from_dict(json_limits.loads(raw))
         except (ValueError, UnicodeDecodeError) as exc:
             raise RunLogError(f"{path}:{number}: not a trial record: {exc}") from exc
         if record.index in seen:

@@ -15,13 +15,13 @@ so designs are compared on the same ground.
 from __future__ import annotations
 
 import importlib
-import json
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import IO, Any
 
+from shared import json_limits
 from shared.durable import write_json_atomic
 from shared.schema import Design, design_from_dict, nominal_design
 
@@ -135,7 +135,7 @@ def check_terrain(config: StudyConfig) -> None:
 def read_config(out_dir: Path) -> StudyConfig:
     path = out_dir / RUN_FILE
     try:
-        obj = json.loads(path.read_text())
+        obj = json_limits.loads(path.read_text())
     except FileNotFoundError:
         raise ResumeError(f"{out_dir}: nothing to resume (no {RUN_FILE})") from None
     except (OSError, ValueError) as exc:
@@ -201,7 +201,7 @@ def evaluate_nominal(out: Path, config: StudyConfig, handle: ExecutorHandle,
     path = out / "nominal.json"
     key = nominal_settings(config)
     try:
-        cached = json.loads(path.read_text())
+        cached = json_limits.loads(path.read_text())
         if cached.get("settings") == key:
             return cached.get("metrics")
     except (OSError, ValueError, AttributeError):
