@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from firmware_py.errors import ConfigError
+from firmware_py.telemetry.settings import COMPRESSIONS, TelemetryConfig
 from shared.controller import ControllerSettings
 from shared.json_limits import is_finite_number
 from shared.leg_control import Gains
@@ -74,6 +75,8 @@ class RobotConfig:
     shunt_ohm: float | None = None   # None: the power package's default
     max_amps: float | None = None
     power_rate_hz: float = 500.0
+    # [telemetry] (firmware_py.telemetry: the per-tick recorder)
+    telemetry: TelemetryConfig = field(default_factory=TelemetryConfig)
     source: Path | None = None
 
     @property
@@ -105,7 +108,7 @@ _GAIN_KEYS = {
     "recovery_speed_rad_s": ("recovery_speed_rad_s", 1.0),
     "dead_zone_margin_deg": ("dead_zone_margin_rad", math.pi / 180.0),
 }
-SECTIONS = ("robot", "legs", "loop", "gains", "gait", "whegs", "battery", "link", "bus", "power")
+SECTIONS = ("robot", "legs", "loop", "gains", "gait", "whegs", "battery", "link", "bus", "power", "telemetry")
 
 
 def _shown(value: Any) -> str:
@@ -286,6 +289,21 @@ def parse_config(text: str, source: str | Path | None = None) -> RobotConfig:
     power_rate = power.number("rate_hz", base.power_rate_hz, 1.0, 10_000.0, "Hz")
     power.finish()
 
+    tel = _Section("telemetry", doc.get("telemetry", {}), problems)
+    tbase = base.telemetry
+    tel_dir = tel.text("directory", None)
+    telemetry = TelemetryConfig(
+        enabled=tel.flag("enabled", tbase.enabled), directory=(base_dir / tel_dir) if tel_dir else None,
+        max_total_bytes=tel.integer("max_total_bytes", tbase.max_total_bytes, 1_000_000, 10**13),
+        rotate_s=tel.number("rotate_s", tbase.rotate_s, 1.0, 86_400.0, "s"),
+        rotate_bytes=tel.integer("rotate_bytes", tbase.rotate_bytes, 100_000, 10**12),
+        flush_s=tel.number("flush_s", tbase.flush_s, 0.05, 10.0, "s"),
+        compression=tel.text("compression", tbase.compression, COMPRESSIONS) or tbase.compression)
+    tel.finish()
+    if telemetry.rotate_bytes * 2 > telemetry.max_total_bytes:
+        problems.append(f"telemetry.rotate_bytes: at most half of max_total_bytes ({telemetry.max_total_bytes // 2}), "
+                        f"got {telemetry.rotate_bytes}")
+
     if problems:
         raise ConfigError(f"{where}: " + "; ".join(problems))
     return RobotConfig(
@@ -297,7 +315,7 @@ def parse_config(text: str, source: str | Path | None = None) -> RobotConfig:
         key_file=key_file, insecure=insecure, link_watchdog_s=link_watchdog_s, link_baud=link_baud, bus_baud=bus_baud,
         return_delay_s=return_delay_us * 1e-6,
         shunt_ohm=shunt, max_amps=max_amps,
-        power_rate_hz=power_rate, source=Path(source) if source is not None else None)
+        power_rate_hz=power_rate, telemetry=telemetry, source=Path(source) if source is not None else None)
 
 
 def load_config(path: str | Path | None) -> RobotConfig:

@@ -96,6 +96,8 @@ class RobotController:
         self.states: list[LegState] = [LegState() for _ in self.mounts]
         self._stand_targets = [(settings.stand_pose_rad, 0.0)] * len(self.mounts)
         self._zeros = [0.0] * len(self.mounts)
+        #: (clock time, per-leg (angle, rate) targets) of the last tick that had targets (recorders read it).
+        self.last_targets: tuple[float, list[tuple[float, float]]] | None = None
 
     @property
     def tick_s(self) -> float:
@@ -151,5 +153,6 @@ class RobotController:
             targets, kp = self._stand_targets, self.gains.kp_stand_per_s
         else:
             return list(self._zeros)
+        self.last_targets = (t_s, targets)
         ratios, self.states = servo_commands(targets, readings_servo_rad, self.states, self.mounts, kp, self.gains)
         return ratios

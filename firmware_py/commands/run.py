@@ -119,6 +119,7 @@ def run(args: argparse.Namespace) -> int:
     sensor = None
     transport = None
     server = None
+    recorder = None
     try:
         if args.power:
             from firmware_py.power import DEFAULT_MAX_AMPS, DEFAULT_SHUNT_OHM, PowerSampler, open_power_sensor
@@ -127,7 +128,10 @@ def run(args: argparse.Namespace) -> int:
             max_amps = args.max_amps or config.max_amps or DEFAULT_MAX_AMPS
             sensor = open_power_sensor(args.power, shunt_ohm=shunt, max_amps=max_amps)
             sampler = PowerSampler(sensor, rate_hz=config.power_rate_hz).start()
-        runtime = Runtime(config, bus, design, store=store, sampler=sampler, warnings=warnings)
+        from firmware_py.telemetry import open_recorder
+
+        recorder = open_recorder(config, store.directory)
+        runtime = Runtime(config, bus, design, store=store, sampler=sampler, warnings=warnings, recorder=recorder)
         runtime_box.append(runtime)
         try:
             transport = open_transport(args.link, role="robot", baud=args.link_baud or config.link_baud,
@@ -164,6 +168,8 @@ def run(args: argparse.Namespace) -> int:
                 log.warning("power sampler did not stop cleanly: %s", exc)
         if sensor is not None:
             sensor.close()
+        if recorder is not None:
+            recorder.close()
         bus.close()
     if not safe:
         log.error("could not confirm zero speeds and torque off on every servo")

@@ -23,8 +23,9 @@ from shared.schema import Design
 class Runtime:
     def __init__(self, config: RobotConfig, bus: ServoBusProtocol, design: Design, *, store: Any = None,
                  sampler: Any = None, warnings: list[str] | None = None,
-                 clock: Callable[[], float] = time.monotonic, sleep: Callable[[float], None] = time.sleep) -> None:
-        self.loop = ControlLoop(config, bus, design, sampler=sampler, clock=clock, sleep=sleep)
+                 clock: Callable[[], float] = time.monotonic, sleep: Callable[[float], None] = time.sleep,
+                 recorder: Any = None) -> None:
+        self.loop = ControlLoop(config, bus, design, sampler=sampler, clock=clock, sleep=sleep, recorder=recorder)
         self.service = RobotService(self.loop, config, store=store, warnings=warnings)
 
     def attach_link(self, stats: Any) -> None:

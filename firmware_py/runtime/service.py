@@ -24,6 +24,8 @@ from firmware_py.errors import BusError, RobotError
 from firmware_py.runtime.acceptance import accept_design, accept_whegs
 from firmware_py.runtime.commands import CommandTimeout
 from firmware_py.runtime.loop import ControlLoop
+from firmware_py.telemetry.logdir import LogNotFound
+from shared import telemetry_format
 from shared.controller import Mode
 from shared.link import messages
 from shared.link.messages import Refusal, Request
@@ -59,7 +61,11 @@ class RobotService:
             "trial_start": self._trial_start,
             "trial_stop": self._trial_stop,
             "whegs": self._whegs,
+            "logs_list": self._logs_list,
+            "logs_read": self._logs_read,
         }
+        #: The running trial's id (set and cleared on the loop thread, with the trial).
+        self.trial_id: int | None = None
 
     def handle(self, request: Request) -> dict[str, Any]:
         handler = self._handlers.get(request.type)
@@ -81,11 +87,50 @@ class RobotService:
     def _trial_start(self, request: Request) -> dict[str, Any]:
         self._require_sampler()
         walk = bool(request.body.get("walk", True))
-        return self._post("trial_start", lambda t: self.loop.start_trial(t, walk))
+        trial_id = self.loop.recorder.new_trial_id()
+        return self._post("trial_start", lambda t: self._start_trial(t, walk, trial_id))
 
     def _trial_stop(self, request: Request) -> dict[str, Any]:
         self._require_sampler()
-        return self._post("trial_stop", self.loop.stop_trial)
+        return self._post("trial_stop", self._stop_trial)
+
+    def _start_trial(self, t: float, walk: bool, trial_id: int) -> dict[str, Any]:
+        """Loop thread: the trial, and its start marker in the log right after it (same thread, same order)."""
+        result = self.loop.start_trial(t, walk)
+        self.trial_id = trial_id
+        self.loop.recorder.event("trial_start", t, trial_id=trial_id, walk=walk)
+        result["trial_id"] = trial_id
+        return result
+
+    def _stop_trial(self, t: float) -> dict[str, Any]:
+        result = self.loop.stop_trial(t)
+        trial_id, self.trial_id = self.trial_id, None
+        result["trial_id"] = trial_id
+        self.loop.recorder.event("trial_stop", t, trial_id=trial_id, result=dict(result))
+        return result
+
+    def _logs_list(self, request: Request) -> dict[str, Any]:
+        recorder = self.loop.recorder
+        files = recorder.logs(request.body.get("trial"))
+        after = request.body.get("after")
+        if after is not None:
+            try:
+                after_seq = telemetry_format.parse_log_name(after).seq
+            except telemetry_format.TelemetryFormatError as exc:
+                raise Refusal(messages.MALFORMED, f"logs_list after: {exc}") from exc
+            files = [f for f in files if telemetry_format.parse_log_name(f["name"]).seq > after_seq]
+        state = recorder.status()
+        return {"files": files[:telemetry_format.LIST_PAGE], "more": len(files) > telemetry_format.LIST_PAGE,
+                "recorder": {k: state.get(k) for k in ("state", "reason", "file", "total_bytes")}}
+
+    def _logs_read(self, request: Request) -> dict[str, Any]:
+        name, offset = request.body["name"], request.body["offset"]
+        try:
+            return self.loop.recorder.read_span(name, offset)
+        except (LogNotFound, ValueError) as exc:
+            raise Refusal(messages.NO_LOG, str(exc)) from exc
+        except OSError as exc:
+            raise Refusal(messages.INTERNAL, f"cannot read {name}: {exc.strerror or exc}") from exc
 
     def _require_sampler(self) -> None:
         if self.loop.sampler is None:
@@ -105,6 +150,11 @@ class RobotService:
                     from exc
         result.update({"accepted": True, "stored": self.store is not None, "design": design.to_dict(),
                        "running_gait": self.loop.controller.gait.to_dict(), "mode": str(self.loop.mode)})
+        gait = design.gait.to_dict()
+        self.loop.recorder.event("push", self.loop.clock(), gait=gait,
+                                 gait_id=telemetry_format.gait_id_text(telemetry_format.gait_id(gait)),
+                                 forced=bool(force and design.morphology is not None),
+                                 switch_in_s=result.get("switch_in_s"))
         if force and design.morphology is not None:
             result["forced"] = True
         return result
@@ -198,7 +248,8 @@ class RobotService:
             "servos": {str(k): v.to_dict() for k, v in sorted(loop.servo_health.items())},
             "legs": legs,
             "link": self.link_stats.to_dict() if self.link_stats is not None else None,
-            "warnings": list(self.warnings),
+            "recorder": loop.recorder.status(),
+            "warnings": list(self.warnings) + [w for w in (loop.recorder.warning(),) if w],
         }
 
     def _energy_status(self) -> dict[str, Any] | None:

@@ -88,6 +88,19 @@ class LinkClient:
     def trial_stop(self) -> dict[str, Any]:
         return self.request("trial_stop")
 
+    def logs_list(self, trial_id: int | None = None, after: str | None = None) -> dict[str, Any]:
+        """One page of the robot's telemetry files (``files``, ``more``; the next page is ``after`` the last)."""
+        body: dict[str, Any] = {}
+        if trial_id is not None:
+            body["trial"] = trial_id
+        if after is not None:
+            body["after"] = after
+        return self.request("logs_list", body)
+
+    def logs_read(self, name: str, offset: int) -> dict[str, Any]:
+        """One frame's worth of a telemetry file from ``offset`` (see ``offboard.telemetry.pull``)."""
+        return self.request("logs_read", {"name": name, "offset": offset})
+
     def request(self, kind: str, body: dict[str, Any] | None = None) -> dict[str, Any]:
         notes: list[str] = []
         at_least = 0

@@ -12,7 +12,9 @@ version and the gait schema it speaks::
 ``re`` is null when the robot cannot tell which request it answers (a damaged frame). Requests:
 ``ping``, ``status``, ``push`` (body ``design``, ``force``), ``mode`` (body ``mode``: walk, stand or
 stop), ``trial_start`` (body ``walk``: whether to walk during the trial), ``trial_stop``, ``whegs``
-(body ``design``: a full design whose morphology is now fitted, ``source``: where it came from).
+(body ``design``: a full design whose morphology is now fitted, ``source``: where it came from),
+``logs_list`` (body ``trial``, ``after``: a page of the telemetry files) and ``logs_read`` (body
+``name``, ``offset``: one frame's worth of a file, compressed and checksummed; ``docs/telemetry.md``).
 
 Decoding goes through ``shared.json_limits``: deep nesting and numbers beyond the limits are
 ``malformed``, except inside a pushed design, where they are left (as markers) for the design
@@ -33,7 +35,7 @@ from shared.schema import SCHEMA_ID, Problem
 
 PROTOCOL = "rhex-link/1"
 
-REQUEST_TYPES = ("ping", "status", "push", "mode", "trial_start", "trial_stop", "whegs")
+REQUEST_TYPES = ("ping", "status", "push", "mode", "trial_start", "trial_stop", "whegs", "logs_list", "logs_read")
 #: The longest ``source`` label a ``whegs`` request may carry (a design file's name).
 MAX_SOURCE_CHARS = 200
 MODES = ("walk", "stand", "stop")
@@ -50,6 +52,7 @@ MORPHOLOGY_MISMATCH = "morphology_mismatch"
 FAULT = "fault"                      # a latched safety stop forbids this until cleared
 NO_TRIAL = "no_trial"                # trial_stop without a running trial
 NO_POWER_SENSOR = "no_power_sensor"  # a trial needs the runtime started with --power
+NO_LOG = "no_log"                    # logs_read of a telemetry file the robot does not have (or past its end)
 INTERNAL = "internal"
 
 #: A refusal's detail, and each string in its problems, is cut to this many characters.
@@ -58,7 +61,7 @@ MAX_PROBLEM_TEXT_CHARS = 100
 MAX_PROBLEMS = 12
 
 REASONS = (BAD_FRAME, MALFORMED, UNKNOWN_VERSION, UNKNOWN_TYPE, BAD_KEY, REPLAY, INVALID_DESIGN,
-           MORPHOLOGY_MISMATCH, FAULT, NO_TRIAL, NO_POWER_SENSOR, INTERNAL)
+           MORPHOLOGY_MISMATCH, FAULT, NO_TRIAL, NO_POWER_SENSOR, NO_LOG, INTERNAL)
 
 
 @dataclass(frozen=True)
@@ -208,7 +211,8 @@ def decode_request(data: bytes) -> Request:
 
 def _check_body(kind: str, body: dict[str, Any]) -> None:
     allowed = {"push": {"design", "force"}, "mode": {"mode"}, "trial_start": {"walk"},
-               "whegs": {"design", "source"}}.get(kind, set())
+               "whegs": {"design", "source"}, "logs_list": {"trial", "after"},
+               "logs_read": {"name", "offset"}}.get(kind, set())
     unknown = sorted(set(body) - allowed)
     if unknown:
         raise MessageError(MALFORMED, f"{kind} takes {sorted(allowed) or 'no fields'}; unknown: "
@@ -229,6 +233,32 @@ def _check_body(kind: str, body: dict[str, Any]) -> None:
         source = body.get("source", "")
         if not isinstance(source, str) or len(source) > MAX_SOURCE_CHARS:
             raise MessageError(MALFORMED, f"whegs source must be a string of at most {MAX_SOURCE_CHARS} characters")
+    elif kind in ("logs_list", "logs_read"):
+        _check_logs_body(kind, body)
+
+
+#: Telemetry log names are short (``rhex-000123-trial7.mcap``); offsets are file positions.
+MAX_LOG_NAME_CHARS = 40
+MAX_LOG_OFFSET = 2**40
+
+
+def _check_logs_body(kind: str, body: dict[str, Any]) -> None:
+    """``logs_list`` (optional ``trial`` id, ``after`` a file name: the next page) and ``logs_read``
+    (``name``, ``offset``): the telemetry log transfer (``shared.telemetry_format``)."""
+    names = ("after",) if kind == "logs_list" else ("name",)
+    for key in names:
+        value = body.get(key)
+        if (key in body or kind == "logs_read") and (not isinstance(value, str) or not 0 < len(value) <= MAX_LOG_NAME_CHARS):
+            raise MessageError(MALFORMED, f"{kind} {key} must be a log file name of at most {MAX_LOG_NAME_CHARS} "
+                                          f"characters, got {clip(repr(value), 60)}")
+    if kind == "logs_list" and "trial" in body:
+        trial = body["trial"]
+        if not _is_int(trial) or not 0 <= trial < 2**31:
+            raise MessageError(MALFORMED, f"logs_list trial must be a trial id (a whole number >= 0), got {clip(repr(trial), 60)}")
+    if kind == "logs_read":
+        offset = body.get("offset")
+        if not _is_int(offset) or not 0 <= offset < MAX_LOG_OFFSET:
+            raise MessageError(MALFORMED, f"logs_read offset must be a whole number >= 0, got {clip(repr(offset), 60)}")
 
 
 def encode_ack(re: int | None, body: dict[str, Any]) -> bytes:

@@ -1,0 +1,31 @@
+"""The recorder's settings: the robot config's ``[telemetry]`` section, as one value.
+
+``firmware_py.config`` reads the section into a ``TelemetryConfig``; the recorder takes it as it is.
+Sizes in bytes, times in seconds. ``directory`` None means ``<state dir>/telemetry``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+COMPRESSIONS = ("none", "zstd", "lz4")
+
+
+@dataclass(frozen=True)
+class TelemetryConfig:
+    enabled: bool = True
+    #: Where the MCAP files go; None: the ``telemetry`` folder of the runtime's state directory.
+    directory: Path | None = None
+    #: All log files together stay under this: the oldest are deleted first (200 MB: about 2.5 h of walking).
+    max_total_bytes: int = 200_000_000
+    #: A new file every this many seconds of records (and at each trial start and stop).
+    rotate_s: float = 60.0
+    #: ... or once a file holds this many bytes.
+    rotate_bytes: int = 16_000_000
+    #: Records reach the file (a complete MCAP chunk, fsynced) at least this often: what SIGKILL or a
+    #: power cut can lose.
+    flush_s: float = 0.5
+    #: MCAP chunk compression. zstd: 2.7x less disk than none for the same writer CPU (docs/telemetry.md);
+    #: the ``mcap`` package installs zstandard and lz4 whatever is chosen.
+    compression: str = "zstd"
