@@ -7,8 +7,9 @@ make many), a bad key or replay a ``bad_key``/``replay`` refusal, an invalid mes
 a handler bug an ``internal`` refusal. The handler only ever sees requests that passed all checks.
 
 Whatever the disk does, every well-formed frame is answered: when the replay counter cannot be
-stored, ``ping``, ``status`` and ``mode stop`` (harmless if replayed after a restart) are still
-served and everything else is refused as ``internal``. Whatever the handler returns, every reply
+stored, the requests that only read (``ping``, ``status``, the flight recorder's ``logs_list`` and
+``logs_read``) and ``mode stop``, harmless if replayed after a restart, are still served and
+everything else is refused as ``internal``. Whatever the handler returns, every reply
 fits one frame: an ack too large for it is sent with long strings, lists and objects shortened
 (``"truncated": true``), or as a short ``internal`` refusal if even that does not fit.
 """
@@ -35,14 +36,15 @@ BAD_FRAME_REPLY_INTERVAL_S = 0.2
 #: The longest reply message: the frame's payload less the envelope (kind, counter, tag).
 MAX_REPLY_MESSAGE = MAX_PAYLOAD - 1 - COUNTER_BYTES - TAG_BYTES
 MAX_LAST_REFUSAL_CHARS = 200
+READ_ONLY_REQUESTS = ("ping", "status", "logs_list", "logs_read")
 #: Successive shortenings of an ack too large for a frame: (string chars, items per list or nested object).
 SHRINK_STEPS = ((200, 32), (80, 8), (40, 3))
 
 
 def _harmless_without_store(request: Request) -> bool:
     """Requests that may be served when the replay counter cannot be stored: a replay of them after
-    a restart changes nothing, or stops the legs."""
-    return request.type in ("ping", "status") or (request.type == "mode" and request.body.get("mode") == "stop")
+    a restart changes nothing (they only read), or stops the legs."""
+    return request.type in READ_ONLY_REQUESTS or (request.type == "mode" and request.body.get("mode") == "stop")
 
 
 def shrink(value: Any, max_chars: int, max_items: int, depth: int = 0) -> Any:
@@ -150,7 +152,7 @@ class LinkServer:
         if store_failure is not None and not _harmless_without_store(request):
             return self._refuse(counter, rid, messages.INTERNAL,
                                 f"{store_failure}: the replay counter could not be stored, so until the state "
-                                "directory is writable only ping, status and 'mode stop' are accepted")
+                                "directory is writable only requests that read and 'mode stop' are accepted")
         self.stats.last_valid_request_s = self.clock()
         try:
             body = self.handler.handle(request)
