@@ -4,6 +4,8 @@ All three are ``concurrent.futures.Executor``s, so ``engine.run_trials`` is the 
 
 - ``process``: ``ProcessPoolExecutor`` with ``workers`` processes (default: one per core), started
   with ``spawn`` (the parent holds torch's thread pools, which ``fork`` would copy half-locked);
+  each worker dies with the parent process however it ends (``worker.die_with_parent``), so a
+  SIGKILLed run leaves no workers behind;
 - ``dask``: ``distributed.Client(address).get_executor()``; capacity is the cluster's total worker
   threads unless ``workers`` caps it. The workers need this package installed (``pip install .``);
 - ``inline``: runs each trial inside ``submit`` (deterministic, no processes; for unit tests).
@@ -69,7 +71,7 @@ class ExecutorHandle:
 
     def _new_pool(self) -> ProcessPoolExecutor:
         return ProcessPoolExecutor(max_workers=self.capacity, mp_context=multiprocessing.get_context("spawn"),
-                                   initializer=init_worker)
+                                   initializer=init_worker, initargs=(os.getpid(),))
 
     def _open_dask(self, address: str | None, workers: int | None, timeout_s: float) -> None:
         if not address:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 import socket
+import sys
 import threading
 import time
 import traceback
@@ -56,11 +57,46 @@ def run_trial(evaluator: Callable[..., Mapping[str, Any]], design: Design,
     }
 
 
-def init_worker() -> None:
-    """Process-pool initializer: one thread per worker (the pool already uses every core) and
-    Ctrl-C left to the parent, which shuts the pool down cleanly."""
+def init_worker(parent_pid: int | None = None) -> None:
+    """Process-pool initializer: one thread per worker (the pool already uses every core), Ctrl-C
+    left to the parent, which shuts the pool down cleanly, and death with the parent
+    (``die_with_parent``) however it ends."""
     import signal
 
     for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
         os.environ.setdefault(var, "1")
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if parent_pid is not None:
+        die_with_parent(parent_pid)
+
+
+#: How often a worker checks that its parent is still there (the fallback to PR_SET_PDEATHSIG).
+PARENT_POLL_S = 0.5
+_PR_SET_PDEATHSIG = 1
+
+
+def die_with_parent(parent_pid: int) -> None:
+    """End this process when ``parent_pid`` (its parent) ends, SIGKILL included, which no cleanup
+    of the parent can handle: on Linux the kernel sends SIGKILL (``PR_SET_PDEATHSIG``; it fires
+    when the parent *thread* that started the worker ends, and pools are used from the main
+    thread); everywhere a daemon thread sees the parent pid change (re-parented) and exits."""
+    import signal
+
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0)
+        except (OSError, AttributeError):
+            pass
+    if os.getppid() != parent_pid:  # the parent died before the line above
+        os._exit(1)
+
+    def watch() -> None:
+        while True:
+            time.sleep(PARENT_POLL_S)
+            if os.getppid() != parent_pid:
+                os._exit(1)
+
+    threading.Thread(target=watch, name="parent-watch", daemon=True).start()
