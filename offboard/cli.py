@@ -10,6 +10,8 @@ from shared import cli
 COMMANDS = (
     "offboard.commands.design",
     "offboard.commands.link",
+    "offboard.commands.logs",
+    "offboard.commands.plot_log",
     "offboard.commands.optimize",
     "offboard.commands.campaign",
     "offboard.commands.export",

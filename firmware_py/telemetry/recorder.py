@@ -207,6 +207,7 @@ class Recorder:
         self.on = False
         if self.file is not None:
             self._close_file()
+        self.file_name = None  # no file is being written any more: a pull may finish them all
         if self.state == "recording":
             self.state = "stopped"
 

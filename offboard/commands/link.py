@@ -188,8 +188,9 @@ def run_mode(args: argparse.Namespace) -> int:
 
 def run_trial(args: argparse.Namespace) -> int:
     def trial(client: Any) -> dict[str, Any]:
-        client.trial_start(walk=not args.no_walk)
-        log.info("trial: %s for %g s", "walking" if not args.no_walk else "measuring", args.seconds)
+        started = client.trial_start(walk=not args.no_walk)
+        log.info("trial %s: %s for %g s (marked in the robot's log: logs pull --trial %s)", started.get("trial_id"),
+                 "walking" if not args.no_walk else "measuring", args.seconds, started.get("trial_id"))
         try:
             _wait_with_progress(client, args.seconds)
         finally:

@@ -90,7 +90,7 @@ def status_summary(status: dict[str, Any]) -> str:
 def trial_text(result: dict[str, Any]) -> str:
     """A trial's figures, one per line (``energy_j: 12.3``): the JSON keys, for grep and eyes alike."""
     lines = []
-    for key in ("energy_j", "duration_s", "mean_power_w", "distance_m", "speed_m_per_s", "efficiency_m_per_j",
+    for key in ("trial_id", "energy_j", "duration_s", "mean_power_w", "distance_m", "speed_m_per_s", "efficiency_m_per_j",
                 "samples", "missed_samples", "lost_s", "mode"):
         if key in result:
             value = result[key]
