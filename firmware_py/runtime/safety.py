@@ -150,20 +150,24 @@ class LegStallDetector:
     """Per leg: commanded motion without measured motion (see the module docstring).
 
     Since the leg's reading last changed (any step of the 0.29 deg sensor), the motion its commands
-    asked for (output ratio x ``full_speed_rad_s`` x tick) is summed; at ``min_commanded_rad`` the
-    leg is stalled. Measured on the digital twin (``benchmarks/stall_margin.py``: the nominal and
+    asked for beyond the gearbox's dead band ((|output ratio| - ``dead_band_ratio``) x
+    ``full_speed_rad_s`` x tick; a command inside the band may rightly leave the shaft still, as a
+    leg holding its stand pose does) is summed; at ``min_commanded_rad`` the leg is stalled. Measured on the digital twin (``benchmarks/stall_margin.py``: the nominal and
     ten optimised designs on flat, rough, stairs and the ramp, start-up included), a working leg
-    was asked for at most 19.8 deg without its reading changing (a long-legged design pushing into
-    the ramp), so the threshold is 1.3 times that; a jammed leg reads the same value throughout. Inside
+    was asked for at most 6.8 deg beyond the dead band without its reading changing (an optimised
+    design pushing into the ramp), so the threshold is 1.3 times that; a jammed leg reads the same
+    value throughout. Inside
     its blind arc a leg cannot be seen to stop, so there the check is the time blind: a leg whose
     commands since it went blind would have carried it across the arc ``blind_factor`` times over
     is stalled (a slow motor on a sagging battery crosses it on 1.4 times its commanded motion).
     """
 
     def __init__(self, legs: int, full_speed_rad_s: float, tick_s: float,
-                 min_commanded_rad: float = math.radians(26.0), max_motion_rad: float = math.radians(0.1),
-                 blind_arc_rad: float = DEAD_ZONE_HALF_WIDTH_RAD * 2.0, blind_factor: float = 2.5) -> None:
+                 min_commanded_rad: float = math.radians(9.0), max_motion_rad: float = math.radians(0.1),
+                 blind_arc_rad: float = DEAD_ZONE_HALF_WIDTH_RAD * 2.0, blind_factor: float = 2.5,
+                 dead_band_ratio: float = 0.15) -> None:
         self.rad_per_ratio = full_speed_rad_s * tick_s
+        self.dead_band_ratio = dead_band_ratio
         self.min_commanded_rad = min_commanded_rad
         self.max_motion_rad = max_motion_rad
         self.blind_limit_rad = blind_arc_rad * blind_factor
@@ -184,7 +188,10 @@ class LegStallDetector:
                     reading is not None and abs(wrap_angle(reading - anchor)) > self.max_motion_rad):
                 anchors[i], asked[i] = reading, 0.0  # it moved, or went into or out of the blind arc
                 continue
-            asked[i] += abs(ratio) * self.rad_per_ratio
+            if reading is None:
+                asked[i] += abs(ratio) * self.rad_per_ratio  # crossing the blind arc: all of it counts
+            elif abs(ratio) > self.dead_band_ratio:
+                asked[i] += (abs(ratio) - self.dead_band_ratio) * self.rad_per_ratio
             if asked[i] >= (self.blind_limit_rad if reading is None else self.min_commanded_rad):
                 stalled.append(i)
         return stalled
