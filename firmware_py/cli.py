@@ -17,6 +17,8 @@ COMMANDS = (
     "firmware_py.commands.zero",
     "firmware_py.commands.power",
     "firmware_py.commands.run",
+    "firmware_py.commands.safe_stop",
+    "firmware_py.commands.keygen",
 )
 
 

@@ -41,3 +41,13 @@ def test_state_directory_from_systemd_is_the_default(monkeypatch, tmp_path):
 
     monkeypatch.setenv("STATE_DIRECTORY", str(tmp_path / "rhex-robot"))
     assert default_state_dir() == tmp_path / "rhex-robot"
+
+
+def test_unit_stops_the_legs_after_the_runtime_exits_for_any_reason():
+    service = _unit()["Service"]
+    run = shlex.split(service["ExecStart"])
+    post = shlex.split(service["ExecStopPost"])
+    assert post[0] == run[0] and post[1] == "safe-stop"
+    args = build_parser("rhex-robot", "", COMMANDS).parse_args(post[1:])
+    run_args = build_parser("rhex-robot", "", COMMANDS).parse_args(run[1:])
+    assert (args.bus, args.config) == (run_args.bus, run_args.config)
