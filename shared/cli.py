@@ -1,15 +1,17 @@
 """The plumbing the three console scripts share: subcommand registry, global options, error handling.
 
 Each subcommand lives in a module with ``register(subparsers)``, which adds its parser and sets
-``func`` (called with the parsed arguments, returning an exit status or None for 0). Modules are
-imported when the parser is built, so they must import heavy libraries inside ``func`` only.
+``func`` (called with the parsed arguments, returning an exit status or None for 0); one that sets
+``pass_unknown_to=DEST`` receives the arguments it does not know, in order, in the list ``DEST``.
+Modules are imported when the parser is built, so they must import heavy libraries inside ``func`` only.
 
 Every command takes ``-v``/``--verbose`` and ``-q``/``--quiet`` (each may be repeated; they set the
 log level through ``shared.logs.configure`` before the subcommand runs) and ``--version``.
 
 A user mistake (``CliError``, an invalid design, a file or port that cannot be opened) prints one
 line ``PROG: error: ...`` on stderr and exits 2; anything else is a bug and prints a short message
-(the traceback with ``RHEX_DEBUG=1``) and exits 1. Ctrl-C exits 130.
+(the traceback with ``RHEX_DEBUG=1``) and exits 1. A package missing from this install (a laptop
+command on the robot) names the extra that brings it (``shared.extras``) and exits 2. Ctrl-C exits 130.
 """
 
 from __future__ import annotations
@@ -76,7 +78,13 @@ def build_parser(prog: str, description: str, command_modules: Sequence[str]) ->
 def run(prog: str, description: str, command_modules: Sequence[str],
         argv: Sequence[str] | None = None) -> int:
     parser = build_parser(prog, description, command_modules)
-    args = parser.parse_args(argv)
+    args, unknown = parser.parse_known_args(argv)
+    if unknown:
+        # A subcommand that hands its other arguments on (``rhex-hil suite`` to pytest) names the list.
+        dest = getattr(args, "pass_unknown_to", None)
+        if dest is None:
+            parser.error(f"unrecognized arguments: {' '.join(unknown)}")
+        getattr(args, dest).extend(unknown)
     func: Callable[[argparse.Namespace], int | None] = args.func
     root = logging.getLogger()
     level_before = root.level
@@ -114,6 +122,19 @@ def _call(prog: str, func: Callable[[argparse.Namespace], int | None], args: arg
             traceback.print_exc()
         print(f"{prog}: error: {exc}", file=sys.stderr)
         return getattr(exc, "exit_code", 2)
+    except ImportError as exc:
+        # A dependency of another install extra (a laptop command on the robot): say which extra.
+        from shared.extras import missing_extra_message
+
+        if os.environ.get("RHEX_DEBUG"):
+            traceback.print_exc()
+        message = missing_extra_message(prog, exc.name)
+        if message is None:
+            print(f"{prog}: internal error: {type(exc).__name__}: {exc} (set RHEX_DEBUG=1 for a traceback)",
+                  file=sys.stderr)
+            return 1
+        print(f"{prog}: error: {message}", file=sys.stderr)
+        return 2
     except Exception as exc:  # noqa: BLE001 - last line of defence: no traceback for users
         if os.environ.get("RHEX_DEBUG"):
             traceback.print_exc()

@@ -2,8 +2,11 @@
 
 Both run the trial's own loop (``offboard.sim.trial.Walk``): the robot settles, then walks the
 design's gait under the runtime's controller. ``render`` needs an offscreen OpenGL backend: it
-uses ``MUJOCO_GL`` if set, EGL otherwise, and says so plainly when none works. ``view`` needs a
-display.
+uses ``MUJOCO_GL`` if set, else the platform's (``default_gl_backend``: EGL on Linux; on macOS
+MuJoCo's own default, CGL, since MuJoCo refuses EGL there), and says so plainly when none works;
+it logs its progress (INFO, every ``PROGRESS_S``). ``view`` needs a display, and on macOS the
+``mjpython`` launcher that comes with MuJoCo (the viewer's window must own the main thread there):
+started from plain Python it re-runs itself under ``mjpython``, or says how when it is missing.
 """
 
 from __future__ import annotations
@@ -11,8 +14,10 @@ from __future__ import annotations
 import argparse
 import logging
 import os
+import shutil
 import sys
 import time
+from collections.abc import Mapping, MutableMapping
 from pathlib import Path
 
 from offboard.commands.evaluate import terrain_arg
@@ -22,6 +27,11 @@ from shared.design_io import read_design_arg
 
 VIDEO_SUFFIXES = (".gif", ".mp4")
 GL_HINT = "install EGL (libegl1) or OSMesa (libosmesa6) and set MUJOCO_GL=egl or MUJOCO_GL=osmesa"
+GL_HINT_MACOS = "on macOS leave MUJOCO_GL unset (MuJoCo uses CGL) or set MUJOCO_GL=cgl or glfw"
+#: Set in the environment when ``view`` re-runs itself under mjpython (so it never loops).
+MJPYTHON_MARK = "RHEX_UNDER_MJPYTHON"
+#: ``render`` logs its progress at most this often (seconds).
+PROGRESS_S = 2.0
 
 log = logging.getLogger(__name__)
 
@@ -37,8 +47,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     p = sub.add_parser("render", help="render a design's trial offscreen to a .gif or .mp4",
                        description="Render the design walking on a terrain to a video file, offscreen "
-                                   "(MUJOCO_GL=egl by default, or osmesa). .gif always works; .mp4 needs "
-                                   "imageio-ffmpeg.")
+                                   "(MUJOCO_GL=egl by default on Linux, or osmesa; MuJoCo's CGL on macOS). "
+                                   ".gif always works; .mp4 needs imageio-ffmpeg.")
     _common(p)
     p.add_argument("--out", required=True, metavar="FILE", help="output video: FILE.gif or FILE.mp4")
     p.add_argument("--duration", type=positive_float, default=10.0, metavar="S",
@@ -56,6 +66,51 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=non_negative_int, default=0, help="terrain seed (default: 0)")
 
 
+def default_gl_backend(platform: str | None = None) -> str | None:
+    """The MUJOCO_GL value ``render`` sets when none is given: EGL on Linux (headless offscreen);
+    None elsewhere (macOS: MuJoCo picks CGL itself and refuses EGL; Windows: its WGL)."""
+    platform = sys.platform if platform is None else platform
+    return "egl" if platform.startswith("linux") else None
+
+
+def choose_gl_backend(environ: MutableMapping[str, str], platform: str | None = None) -> str | None:
+    """Set ``MUJOCO_GL`` in ``environ`` to the platform's default unless already set; the value in force."""
+    backend = default_gl_backend(platform)
+    if backend is not None:
+        environ.setdefault("MUJOCO_GL", backend)
+    return environ.get("MUJOCO_GL")
+
+
+def gl_hint(platform: str | None = None) -> str:
+    platform = sys.platform if platform is None else platform
+    return GL_HINT_MACOS if platform == "darwin" else GL_HINT
+
+
+def mjpython_path(environ: Mapping[str, str] | None = None) -> str | None:
+    """The ``mjpython`` launcher beside this interpreter (a venv's bin/), else on PATH."""
+    beside = Path(sys.executable).with_name("mjpython")
+    if beside.is_file() and os.access(beside, os.X_OK):
+        return str(beside)
+    path = (os.environ if environ is None else environ).get("PATH")
+    return shutil.which("mjpython", path=path)
+
+
+def reexec_under_mjpython(argv: list[str]) -> None:
+    """macOS: run this command again under mjpython (does not return), or ``CliError`` saying how."""
+    if os.environ.get(MJPYTHON_MARK):
+        raise CliError("the MuJoCo viewer still cannot start under mjpython; run it directly: "
+                       f"mjpython -m offboard.cli {' '.join(argv)}")
+    launcher = mjpython_path()
+    if launcher is None:
+        raise CliError("on macOS the MuJoCo viewer runs under mjpython, the launcher that comes with the mujoco "
+                       "package, and none was found beside this Python or on PATH: pip install --force-reinstall "
+                       "mujoco (into this environment), or record the walk with `rhex-codesign render DESIGN "
+                       "--out FILE.gif`")
+    os.environ[MJPYTHON_MARK] = "1"
+    log.info("view: the viewer needs mjpython on macOS; running again under %s", launcher)
+    os.execv(launcher, [launcher, "-m", "offboard.cli", *argv])
+
+
 def has_display(environ: dict | None = None, platform: str | None = None) -> bool:
     environ = os.environ if environ is None else environ
     platform = sys.platform if platform is None else platform
@@ -71,8 +126,14 @@ def run_view(args: argparse.Namespace) -> int:
     design = read_design_arg(args.design, require_morphology=True)
     try:
         import mujoco.viewer
+    except ImportError as exc:
+        if exc.name and exc.name.split(".")[0] == "mujoco":
+            raise  # the package itself is missing: shared.cli names the extra
+        raise CliError(f"the MuJoCo viewer cannot start here: {exc}") from exc
     except Exception as exc:  # noqa: BLE001 - a GUI stack that cannot load is a setup problem to report
         raise CliError(f"the MuJoCo viewer cannot start here: {exc}") from exc
+    if sys.platform == "darwin" and getattr(mujoco.viewer, "_MJPYTHON", None) is None:
+        reexec_under_mjpython(sys.argv[1:])
     from offboard.sim.trial import Walk
 
     walk = Walk(design, args.terrain, args.seed)
@@ -102,7 +163,7 @@ def _open_renderer(model, width: int, height: int):
     except Exception as exc:  # noqa: BLE001 - every backend failure means the same to the user
         backend = os.environ.get("MUJOCO_GL", "(default)")
         raise CliError(f"no working OpenGL backend for offscreen rendering (MUJOCO_GL={backend}: "
-                       f"{type(exc).__name__}: {exc}); {GL_HINT}") from exc
+                       f"{type(exc).__name__}: {exc}); {gl_hint()}") from exc
 
 
 def run_render(args: argparse.Namespace) -> int:
@@ -121,12 +182,17 @@ def run_render(args: argparse.Namespace) -> int:
     design = read_design_arg(args.design, require_morphology=True)
     if "mujoco" not in sys.modules:
         # Chosen before MuJoCo is imported: it reads MUJOCO_GL once, at import.
-        os.environ.setdefault("MUJOCO_GL", "egl")
+        choose_gl_backend(os.environ)
     try:
         import mujoco
+    except ImportError as exc:
+        if exc.name and exc.name.split(".")[0] == "mujoco":
+            raise  # the package itself is missing: shared.cli names the extra
+        raise CliError(f"no working OpenGL backend for offscreen rendering (MUJOCO_GL="
+                       f"{os.environ.get('MUJOCO_GL')}: {type(exc).__name__}: {exc}); {gl_hint()}") from exc
     except Exception as exc:  # noqa: BLE001 - an unknown MUJOCO_GL value, or its library missing
         raise CliError(f"no working OpenGL backend for offscreen rendering (MUJOCO_GL="
-                       f"{os.environ.get('MUJOCO_GL')}: {type(exc).__name__}: {exc}); {GL_HINT}") from exc
+                       f"{os.environ.get('MUJOCO_GL')}: {type(exc).__name__}: {exc}); {gl_hint()}") from exc
     from offboard.sim.trial import Walk
 
     walk = Walk(design, args.terrain, args.seed)
@@ -151,10 +217,18 @@ def run_render(args: argparse.Namespace) -> int:
     grab()
     frame_every = max(1, int(round(1.0 / (args.fps * walk.tick_s))))
     n_ticks = int(round(args.duration / walk.tick_s))
+    total_frames = 1 + n_ticks // frame_every
+    log.info("render: %d frames of %dx%d (%g s on %s) -> %s", total_frames, args.width, args.height,
+             args.duration, args.terrain, out)
+    next_report = time.monotonic() + PROGRESS_S
     for k in range(1, n_ticks + 1):
         walk.tick()
         if k % frame_every == 0:
             grab()
+            if time.monotonic() >= next_report:
+                log.info("render: %d of %d frames (%.0f %%)", len(frames), total_frames,
+                         100.0 * len(frames) / total_frames)
+                next_report = time.monotonic() + PROGRESS_S
     renderer.close()
     _write_video(out, frames, 1.0 / (frame_every * walk.tick_s))
     metrics = walk.plant.metrics()

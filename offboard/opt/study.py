@@ -112,8 +112,13 @@ def load_evaluator(spec: str) -> Callable[..., Mapping[str, Any]]:
     try:
         module = importlib.import_module(module_name)
     except Exception as exc:  # noqa: BLE001 - any import failure means the evaluator is unusable
-        hint = " (the simulator, issue 6, is not installed in this checkout)" if spec == DEFAULT_EVALUATOR else ""
-        raise EvaluatorError(f"cannot import the evaluator module {module_name!r}{hint}: {exc}") from exc
+        from shared.extras import missing_extra_message
+
+        missing = missing_extra_message("rhex-codesign", getattr(exc, "name", None)) \
+            if isinstance(exc, ImportError) else None
+        if missing is not None:
+            raise EvaluatorError(f"cannot import the evaluator module {module_name!r}: {missing}") from exc
+        raise EvaluatorError(f"cannot import the evaluator module {module_name!r}: {exc}") from exc
     func = getattr(module, func_name, None)
     if not callable(func):
         raise EvaluatorError(f"{module_name} has no function {func_name!r}")

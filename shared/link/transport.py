@@ -72,7 +72,8 @@ class SerialTransport(Transport):
         try:
             import serial
         except ImportError as exc:
-            raise TransportError("the serial link needs pyserial: pip install 'rhex-codesign[robot]'") from exc
+            raise TransportError("the serial link needs pyserial: pip install 'rhex-codesign[robot]' on the robot, "
+                                 "'rhex-codesign[offboard]' on the laptop") from exc
         self._serial_error = serial.SerialException
         options = {} if "://" in url else {"exclusive": True}
         try:
@@ -285,7 +286,8 @@ def open_can(url: str, role: str) -> CanTransport:
     try:
         import can
     except ImportError as exc:
-        raise TransportError("the CAN link needs python-can: pip install 'rhex-codesign[robot]'") from exc
+        raise TransportError("the CAN link needs python-can, in its own extra: "
+                             "pip install 'rhex-codesign[can]'") from exc
     try:
         bus = can.Bus(interface=interface, channel=channel, **extra)
     except (can.CanError, OSError, ValueError, TypeError, ImportError) as exc:
