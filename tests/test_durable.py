@@ -66,3 +66,38 @@ def test_a_campaign_session_after_a_torn_one_is_read_back(tmp_path):
     (tmp_path / SESSIONS_FILE).write_bytes(b'{"session": 1}\n{"sess')
     log_session(tmp_path, {"session": 2})
     assert read_sessions(tmp_path) == [{"session": 1}, {"session": 2}]
+
+
+def test_a_crash_while_the_outputs_are_rewritten_keeps_the_previous_best_design_whole(tmp_path, monkeypatch):
+    from pathlib import Path
+
+    from offboard.cli import main as codesign_main
+    from offboard.opt import study
+    from offboard.opt.runlog import read_log
+    from shared import durable
+    from shared.schema import load_design
+
+    out = tmp_path / "run"
+    assert codesign_main(["optimize", "--evaluator", "offboard.opt.synthetic:hartmann_trial", "--method", "random",
+                          "--trials", "3", "--workers", "1", "--no-export", "--quiet", "--out", str(out)]) == 0
+    before = (out / "best.json").read_bytes()
+
+    class Crash(Exception):
+        pass
+
+    def torn_write_text(self, data, *args, **kwargs):  # what a plain write does when the power goes
+        with open(self, "w") as f:
+            f.write(data[: len(data) // 3])
+        raise Crash(self)
+
+    def crash_before_rename(fd, data):
+        raise Crash(fd)
+
+    monkeypatch.setattr(Path, "write_text", torn_write_text)
+    monkeypatch.setattr(durable, "_write_all", crash_before_rename)
+    config = study.read_config(out)
+    records = read_log(out / study.LOG_FILE).records
+    with pytest.raises(Crash):
+        study.write_outputs(out, config, records, None, None, export=False)
+    assert (out / "best.json").read_bytes() == before
+    load_design(out / "best.json", require_morphology=True)

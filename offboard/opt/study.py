@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from shared import json_limits
-from shared.durable import write_json_atomic
+from shared.durable import atomic_write, write_json_atomic
 from shared.schema import Design, design_from_dict, nominal_design
 
 from .engine import EngineResult, run_trials
@@ -276,7 +276,7 @@ def write_outputs(out: Path, config: StudyConfig, records: Sequence[TrialRecord]
     if best is not None:
         best_design = design_of(best, config, "best design" if not objective.is_multi else "knee of the front")
         path = out / "best.json"
-        path.write_text(best_design.to_json() + "\n")
+        atomic_write(path, (best_design.to_json() + "\n").encode())
         outputs["best"] = path
         if objective.is_multi:
             front_dir = out / "pareto"
@@ -284,8 +284,8 @@ def write_outputs(out: Path, config: StudyConfig, records: Sequence[TrialRecord]
             for old in front_dir.glob("front_*.json"):
                 old.unlink()
             for rank, record in enumerate(sorted(front_records(records), key=lambda r: r.objective[0])):
-                (front_dir / f"front_{rank:02d}_trial{record.index}.json").write_text(
-                    design_of(record, config, f"front design {rank}").to_json() + "\n")
+                atomic_write(front_dir / f"front_{rank:02d}_trial{record.index}.json",
+                             (design_of(record, config, f"front design {rank}").to_json() + "\n").encode())
             outputs["pareto_designs"] = front_dir
         if export:
             outputs.update(_export_best(out, best_design, config, notes))
