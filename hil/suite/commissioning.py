@@ -54,18 +54,28 @@ class FactoryBus:
     path: str
     log: Path
 
+    power: str | None = None
+
     @classmethod
     def start(cls, workdir: Path, count: int = 6, *extra: str) -> FactoryBus:
+        return cls.from_command(workdir, module_cmd("hil.cli", "bus", "--pty", "--factory", str(count), *extra))
+
+    @classmethod
+    def from_command(cls, workdir: Path, argv: Sequence[str]) -> FactoryBus:
+        """The bus ``argv`` starts (an ``rhex-hil bus --factory`` command line), run in ``workdir``."""
         workdir.mkdir(parents=True, exist_ok=True)
         log = workdir / "factory-bus.log"
         with log.open("ab") as err:
-            proc = subprocess.Popen(module_cmd("hil.cli", "bus", "--pty", "--factory", str(count), *extra),
-                                    stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=err, cwd=workdir)
-        line = _readline(proc, START_TIMEOUT_S)
-        if not line.startswith("BUS "):
+            proc = subprocess.Popen(list(argv), stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=err,
+                                    cwd=workdir)
+        lines = [_readline(proc, START_TIMEOUT_S)]
+        if "--power-socket" in argv and lines[0].startswith("BUS "):
+            lines.append(_readline(proc, START_TIMEOUT_S))
+        if not lines[0].startswith("BUS ") or not all(line.startswith(("BUS ", "POWER ")) for line in lines):
             proc.kill()
-            raise RuntimeError(f"rhex-hil bus --factory printed {line!r}: {log.read_text()[-1500:]}")
-        return cls(proc, line.split()[1], log)
+            raise RuntimeError(f"rhex-hil bus --factory printed {lines!r}: {log.read_text()[-1500:]}")
+        power = lines[1].split()[1] if len(lines) > 1 else None
+        return cls(proc, lines[0].split()[1], log, power)
 
     def command(self, line: str) -> str:
         assert self.proc.stdin is not None
