@@ -180,3 +180,30 @@ def test_a_laptop_pointed_at_the_bus_is_told_so_and_the_robot_walks_on(hardware,
         assert after["servos"] and all(s["voltage_v"] > 6 for s in after["servos"].values())
     finally:
         bot.service.stop()
+
+
+def test_setup_yes_waits_for_each_servo_instead_of_asking(factory):
+    """For scripts: no prompts; each leg's servo is picked up when it appears on the bus."""
+    from hil.suite.commissioning import _readline
+
+    proc = subprocess.Popen(module_cmd("firmware_py.cli", "setup", "--bus", factory.path, "--yes", "--json",
+                                       "--wait", "20"), stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE)
+    try:
+        results = []
+        time.sleep(0.3)  # setup is waiting: nothing plugged in yet
+        factory.plug()
+        while len(results) < 6:
+            line = _readline(proc, 20.0)
+            assert line, proc.stderr.read().decode()
+            results.append(json.loads(line))
+            if len(results) < 6:
+                factory.plug()
+        assert proc.wait(10) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        proc.stdout.close()
+        proc.stderr.close()
+    assert [r["leg"] for r in results] == [2, 3, 4, 5, 6, 1] and all(r["verified"] for r in results)
