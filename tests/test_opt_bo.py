@@ -8,7 +8,7 @@ import statistics
 import pytest
 
 from offboard.opt import space
-from offboard.opt.bo import TrustRegion, uses_trust_region
+from offboard.opt.bo import TrustRegion, initial_design_size, uses_trust_region
 from offboard.opt.engine import run_trials
 from offboard.opt.executors import ExecutorHandle
 from offboard.opt.methods import make_proposer
@@ -54,15 +54,19 @@ def best(records):
 
 
 def test_bo_nears_the_hartmann6_optimum_and_beats_random_search(tmp_path):
-    # Three seeds, judged by the median: one 24-trial run can stall in a local mode of Hartmann-6
-    # (the benchmark's 60-trial runs reach 3.0-3.32), and what matters is the typical run.
+    # Three seeds, judged by the median: one short run can stall in a local mode of Hartmann-6
+    # (the benchmark's 60-trial runs reach 3.0-3.32), and what matters is the typical run. 36
+    # trials since the buildability constraint cut the cube (24 reached a median of only 2.1:
+    # the Sobol start covers less of the feasible set; 36, with the default trust region, 3.19).
     bo_best, rnd_best = [], []
+    budget = 36
+    n_init = initial_design_size(7, budget)
     for seed in (0, 1, 2):
-        bo = run_inline(tmp_path, "bo", hartmann_trial, 24, seed=seed, **FAST)
-        rnd = run_inline(tmp_path, "random", hartmann_trial, 24, seed=seed)
-        assert [r.index for r in sorted(bo, key=lambda r: r.index)] == list(range(24))
+        bo = run_inline(tmp_path, "bo", hartmann_trial, budget, seed=seed, **FAST)
+        rnd = run_inline(tmp_path, "random", hartmann_trial, budget, seed=seed)
+        assert [r.index for r in sorted(bo, key=lambda r: r.index)] == list(range(budget))
         kinds = [r.proposal["kind"] for r in sorted(bo, key=lambda r: r.index)]
-        assert kinds[:5] == ["sobol"] * 5 and set(kinds[5:]) == {"model"}
+        assert kinds[:n_init] == ["sobol"] * n_init and set(kinds[n_init:]) == {"model"}
         assert {r.proposal["acquisition"] for r in bo if r.proposal["kind"] == "model"} == {"qLogNEI"}
         bo_best.append(best(bo))
         rnd_best.append(best(rnd))

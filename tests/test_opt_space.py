@@ -7,6 +7,7 @@ import random
 import pytest
 
 from offboard.opt import space
+from shared import buildability
 from shared.schema import PARAMETERS, DesignError, nominal_design, sweep_is_valid
 
 
@@ -26,12 +27,13 @@ def test_unit_corners_are_the_parameter_bounds():
     assert space.unit_to_values([1.0] * space.DIM) == tuple(p.upper for p in PARAMETERS)
 
 
-def test_linear_constraints_agree_with_the_schema_sweep_limits():
+def test_linear_constraints_agree_with_the_schema_sweep_limits_and_buildability():
     for u in _random_points(4000):
         values = space.unit_to_values(u)
         linear = all(sum(c * u[i] for i, c in zip(idx, coef)) >= rhs
                      for idx, coef, rhs in space.linear_constraints(margin_deg=0.0))
-        assert linear == sweep_is_valid(values[space.START], values[space.END])
+        buildable = buildability.is_buildable(values[space.FRONT], values[space.BACK], values[space.THICKNESS])
+        assert linear == (sweep_is_valid(values[space.START], values[space.END]) and buildable)
         assert space.is_feasible(u) == linear
 
 

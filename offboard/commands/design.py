@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+from shared.buildability import problems as buildability_problems
 from shared.design_io import read_design_arg
 from shared.schema import DesignError, nominal_design
 
@@ -16,7 +17,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run_nominal)
 
     p = sub.add_parser("validate", help="check a design file and list every problem",
-                       description="Exit 0 if the design file is valid; otherwise print every problem and exit 2.")
+                       description="Exit 0 if the design file is valid and its whegs can be built (they clear the "
+                                   "neighbouring legs' shafts and the body as they turn); otherwise print every "
+                                   "problem and exit 2.")
     p.add_argument("design", help="design JSON file ('-' reads standard input)")
     p.add_argument("--full", action="store_true", help="require the morphology section (a full design)")
     p.set_defaults(func=run_validate)
@@ -35,6 +38,10 @@ def run_nominal(args: argparse.Namespace) -> int:
 def run_validate(args: argparse.Namespace) -> int:
     try:
         design = read_design_arg(args.design, require_morphology=args.full)
+        if design.morphology is not None:
+            unbuildable = buildability_problems(design.morphology)
+            if unbuildable:
+                raise DesignError(unbuildable, args.design)
     except DesignError as exc:
         where = exc.source or args.design
         print(f"{where}: {len(exc.problems)} problem(s)", file=sys.stderr)

@@ -14,7 +14,8 @@
   slots free at once are filled jointly (q = their number).
 - Constraint: the acquisition is optimised (``optimize_acqf``, L-BFGS-B from the best of
   ``raw_samples`` random starts) on a unit box that ``space.from_box`` maps onto exactly the
-  designs satisfying the slow-arc limits, so every candidate is feasible by construction. (Passing
+  designs satisfying the slow-arc limits and buildable (whegs that clear the middle shafts), so
+  every candidate is feasible by construction. (Passing
   the limits as ``inequality_constraints`` switches BoTorch to SLSQP and polytope sampling, which
   cost 1-5 s per suggestion here, more than a trial.) Each candidate is checked against the linear
   form of the limits.
@@ -61,20 +62,7 @@ from gpytorch.mlls import ExactMarginalLogLikelihood
 from .objectives import Objective, clip_low_tail, impute_failures
 from .proposal import Suggestion
 from .runlog import TrialRecord
-from .space import (
-    DIM,
-    END,
-    LOWER,
-    MAX_SWEEP_DEG,
-    MIN_SWEEP_DEG,
-    START,
-    SWEEP_MARGIN_DEG,
-    UPPER,
-    FeasibleSobol,
-    linear_constraints,
-    repair,
-    to_box,
-)
+from .space import DIM, FeasibleSobol, from_box_tensor, linear_constraints, repair, to_box
 
 DTYPE = torch.double
 
@@ -300,14 +288,9 @@ class BoProposer:
         return model, refit
 
     def _to_unit(self, V: torch.Tensor) -> torch.Tensor:
-        """``space.from_box`` in torch (differentiable almost everywhere), for any batch shape."""
-        start = LOWER[START] + V[..., START] * (UPPER[START] - LOWER[START])
-        span_end = UPPER[END] - LOWER[END]
-        lo = ((start + MIN_SWEEP_DEG + SWEEP_MARGIN_DEG - LOWER[END]) / span_end).clamp(min=0.0)
-        hi = ((start + MAX_SWEEP_DEG - SWEEP_MARGIN_DEG - LOWER[END]) / span_end).clamp(max=1.0)
-        U = V.clone()
-        U[..., END] = lo + V[..., END] * (hi - lo)
-        return U
+        """``space.from_box`` in torch (differentiable almost everywhere), for any batch shape: the
+        slow-arc limits and buildability (``space.from_box_tensor``)."""
+        return from_box_tensor(V)
 
     def _feasible_mask(self, X: torch.Tensor) -> torch.Tensor:
         ok = ((X >= 0) & (X <= 1)).all(dim=-1)

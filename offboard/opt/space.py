@@ -1,12 +1,20 @@
-"""The search space: the seven design parameters mapped to the unit cube, with the slow-arc constraint.
+"""The search space: the seven design parameters mapped to the unit cube, with the slow-arc and
+buildability constraints.
 
 Coordinate ``i`` of a unit vector ``u`` is parameter ``PARAMETERS[i]`` scaled linearly from its
-bounds to [0, 1]. Every box corner is a valid parameter set except for one coupling: the slow arc
-``slow_end_deg - slow_start_deg`` must lie in [MIN_SWEEP_DEG, MAX_SWEEP_DEG]. In unit coordinates
-that is a pair of linear inequalities (``linear_constraints``). BO optimises its acquisition on a
-box that ``from_box`` maps onto exactly the feasible set (so plain L-BFGS-B stays feasible); Sobol
-and CMA-ES points that break the constraint are rejected and redrawn; ``repair`` is the last
-resort. So no trial is ever spent on a design ``shared.schema`` would refuse.
+bounds to [0, 1]. Two couplings cut the cube:
+
+- the slow arc ``slow_end_deg - slow_start_deg`` must lie in [MIN_SWEEP_DEG, MAX_SWEEP_DEG];
+- the design must be buildable (``shared.buildability.check``): a front or back wheg's swept disc,
+  ``length + thickness / 2``, must clear the middle leg's shaft, i.e. each of those lengths is at
+  most ``reach limit - thickness / 2`` (``max_wheg_length_mm``).
+
+Both are linear inequalities in unit coordinates (``linear_constraints``). BO optimises its
+acquisition on a box that ``from_box`` maps onto exactly the feasible set (so plain L-BFGS-B stays
+feasible; ``from_box_tensor`` is the same map on torch tensors); Sobol and CMA-ES points that
+break a constraint are rejected and redrawn; ``repair`` is the last resort. ``is_feasible`` asks
+``shared.buildability`` itself, the same function as ``rhex-codesign validate``. So no trial is
+ever spent on a design ``shared.schema`` would refuse or that could not be assembled.
 """
 
 from __future__ import annotations
@@ -14,13 +22,22 @@ from __future__ import annotations
 from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
-from shared.schema import MAX_SWEEP_DEG, MIN_SWEEP_DEG, PARAMETERS, Design, design_from_vector
+from shared import buildability
+from shared.schema import MAX_SWEEP_DEG, MIN_SWEEP_DEG, PARAMETERS, Design, DesignError, design_from_vector
 
 DIM = len(PARAMETERS)
 LOWER = tuple(p.lower for p in PARAMETERS)
 UPPER = tuple(p.upper for p in PARAMETERS)
 START = next(i for i, p in enumerate(PARAMETERS) if p.name == "slow_start_deg")
 END = next(i for i, p in enumerate(PARAMETERS) if p.name == "slow_end_deg")
+FRONT = next(i for i, p in enumerate(PARAMETERS) if p.name == "front_wheg_length_mm")
+BACK = next(i for i, p in enumerate(PARAMETERS) if p.name == "back_wheg_length_mm")
+THICKNESS = next(i for i, p in enumerate(PARAMETERS) if p.name == "wheg_thickness_mm")
+#: Margin (mm) kept inside the buildability limit, for the same reason as ``SWEEP_MARGIN_DEG``.
+REACH_MARGIN_MM = 1e-6
+#: The largest swept radius (length + thickness / 2, mm) each length coordinate may reach.
+REACH_LIMIT_MM = {FRONT: buildability.max_wheg_length_mm("front", 0.0) - REACH_MARGIN_MM,
+                  BACK: buildability.max_wheg_length_mm("back", 0.0) - REACH_MARGIN_MM}
 
 #: Margin (deg) kept inside the sweep limits, so float rounding on the way to degrees never
 #: lands a point just outside them.
@@ -48,9 +65,18 @@ def design_to_unit(design: Design) -> tuple[float, ...]:
     return values_to_unit(design.vector())
 
 
+class UnbuildableError(DesignError):
+    """A point of the cube whose design could not be assembled (``shared.buildability``)."""
+
+
 def unit_to_design(u: Sequence[float], meta: Mapping[str, Any] | None = None) -> Design:
-    """The design at a unit vector; raises ``DesignError`` if it breaks the slow-arc constraint."""
-    return design_from_vector(unit_to_values(u), meta)
+    """The design at a unit vector; raises ``DesignError`` if it breaks the slow-arc constraint,
+    ``UnbuildableError`` if its whegs would collide with the robot."""
+    design = design_from_vector(unit_to_values(u), meta)
+    problems = buildability.problems(design.require_morphology())
+    if problems:
+        raise UnbuildableError(problems)
+    return design
 
 
 def sweep_deg(u: Sequence[float]) -> float:
@@ -58,11 +84,25 @@ def sweep_deg(u: Sequence[float]) -> float:
     return values[END] - values[START]
 
 
+def is_buildable(u: Sequence[float]) -> bool:
+    """True if the design at ``u`` passes ``shared.buildability.check``."""
+    values = unit_to_values(u)
+    return buildability.is_buildable(values[FRONT], values[BACK], values[THICKNESS])
+
+
 def is_feasible(u: Sequence[float]) -> bool:
-    """True if every coordinate is in [0, 1] and the slow arc is within its limits."""
+    """True if every coordinate is in [0, 1], the slow arc is within its limits and the design is
+    buildable."""
     if len(u) != DIM or not all(0.0 <= float(x) <= 1.0 for x in u):
         return False
-    return MIN_SWEEP_DEG <= sweep_deg(u) <= MAX_SWEEP_DEG
+    return MIN_SWEEP_DEG <= sweep_deg(u) <= MAX_SWEEP_DEG and is_buildable(u)
+
+
+def length_band(index: int, u_thickness: float) -> tuple[float, float]:
+    """The buildable unit range of a front or back length coordinate for a unit thickness."""
+    thickness = LOWER[THICKNESS] + u_thickness * _span(THICKNESS)
+    hi = (REACH_LIMIT_MM[index] - 0.5 * thickness - LOWER[index]) / _span(index)
+    return 0.0, min(1.0, hi)
 
 
 def linear_constraints(margin_deg: float = SWEEP_MARGIN_DEG) -> list[tuple[tuple[int, int], tuple[float, float], float]]:
@@ -75,7 +115,10 @@ def linear_constraints(margin_deg: float = SWEEP_MARGIN_DEG) -> list[tuple[tuple
     # sweep = offset + s_end u_end - s_start u_start
     at_least_min = ((END, START), (s_end, -s_start), MIN_SWEEP_DEG + margin_deg - offset)
     at_most_max = ((START, END), (s_start, -s_end), offset - MAX_SWEEP_DEG + margin_deg)
-    return [at_least_min, at_most_max]
+    # length + thickness / 2 <= limit, i.e. -s_L u_L - s_t / 2 u_t >= lower_L + lower_t / 2 - limit
+    reach = [((i, THICKNESS), (-_span(i), -0.5 * _span(THICKNESS)),
+              LOWER[i] + 0.5 * LOWER[THICKNESS] - REACH_LIMIT_MM[i]) for i in (FRONT, BACK)]
+    return [at_least_min, at_most_max, *reach]
 
 
 def end_band(u_start: float, margin_deg: float = SWEEP_MARGIN_DEG) -> tuple[float, float]:
@@ -96,7 +139,25 @@ def from_box(v: Sequence[float]) -> tuple[float, ...]:
     u = [min(1.0, max(0.0, float(x))) for x in v]
     lo, hi = end_band(u[START])
     u[END] = lo + u[END] * (hi - lo)
+    for i in (FRONT, BACK):
+        lo, hi = length_band(i, u[THICKNESS])
+        u[i] = lo + u[i] * (hi - lo)
     return tuple(u)
+
+
+def from_box_tensor(V):
+    """``from_box`` on a tensor (torch or numpy) of any batch shape, differentiable almost
+    everywhere: what BO's acquisition optimiser searches through."""
+    start = LOWER[START] + V[..., START] * _span(START)
+    span_end = _span(END)
+    lo = ((start + MIN_SWEEP_DEG + SWEEP_MARGIN_DEG - LOWER[END]) / span_end).clip(min=0.0)
+    hi = ((start + MAX_SWEEP_DEG - SWEEP_MARGIN_DEG - LOWER[END]) / span_end).clip(max=1.0)
+    U = V.clone() if hasattr(V, "clone") else V.copy()
+    U[..., END] = lo + V[..., END] * (hi - lo)
+    thickness = LOWER[THICKNESS] + V[..., THICKNESS] * _span(THICKNESS)
+    for i in (FRONT, BACK):
+        U[..., i] = V[..., i] * ((REACH_LIMIT_MM[i] - 0.5 * thickness - LOWER[i]) / _span(i)).clip(max=1.0)
+    return U
 
 
 def to_box(u: Sequence[float]) -> tuple[float, ...]:
@@ -104,12 +165,16 @@ def to_box(u: Sequence[float]) -> tuple[float, ...]:
     v = [float(x) for x in u]
     lo, hi = end_band(v[START])
     v[END] = min(1.0, max(0.0, (v[END] - lo) / (hi - lo))) if hi > lo else 0.0
+    for i in (FRONT, BACK):
+        lo, hi = length_band(i, v[THICKNESS])
+        v[i] = min(1.0, max(0.0, (v[i] - lo) / (hi - lo))) if hi > lo else 0.0
     return tuple(v)
 
 
 def repair(u: Sequence[float]) -> tuple[float, ...]:
     """The nearest-by-construction feasible point: clip to the cube, then widen or narrow the slow
-    arc symmetrically about its centre (shifting the other end where one end meets its bound)."""
+    arc symmetrically about its centre (shifting the other end where one end meets its bound), and
+    shorten front or back whegs that would not clear the middle shafts."""
     x = [min(1.0, max(0.0, float(v))) for v in u]
     values = list(unit_to_values(x))
     start, end = values[START], values[END]
@@ -131,6 +196,9 @@ def repair(u: Sequence[float]) -> tuple[float, ...]:
     x[START] = (start - lo_s) / (hi_s - lo_s)
     x[END] = (end - lo_e) / (hi_e - lo_e)
     x = [min(1.0, max(0.0, v)) for v in x]
+    # Whegs too long for their thickness are shortened to the longest buildable length.
+    for i in (FRONT, BACK):
+        x[i] = min(x[i], length_band(i, x[THICKNESS])[1])
     if not is_feasible(x):  # pragma: no cover - the bounds make this unreachable; guard the invariant
         raise AssertionError(f"repair left an infeasible point {x}")
     return tuple(x)

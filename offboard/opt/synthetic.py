@@ -5,9 +5,11 @@ engine, the executors and the CLI are tested without MuJoCo (``--evaluator
 offboard.opt.synthetic:hartmann_trial``). All are top-level functions, hence picklable.
 
 ``efficiency_m_per_j`` is the Hartmann-6 function (negated to be maximised) of the first six unit
-coordinates, the standard BoTorch benchmark: maximum ``HARTMANN6_MAX`` at ``HARTMANN6_ARGMAX``,
-which satisfies the slow-arc constraint. ``speed_mps`` is a smooth bowl with its peak elsewhere
-(``SPEED_ARGMAX``), so the two conflict and ``pareto`` has a real front.
+coordinates taken in the order ``HARTMANN6_ORDER``, the standard BoTorch benchmark: maximum
+``HARTMANN6_MAX`` at the design ``HARTMANN6_ARGMAX_U``, which satisfies the slow-arc and
+buildability constraints (the order puts the benchmark's small optimum coordinates on the wheg
+lengths, which buildability keeps short). ``speed_mps`` is a smooth bowl with its peak elsewhere
+(``SPEED_ARGMAX``, feasible too), so the two conflict and ``pareto`` has a real front.
 """
 
 from __future__ import annotations
@@ -32,7 +34,11 @@ _P = ((0.1312, 0.1696, 0.5569, 0.0124, 0.8283, 0.5886),
       (0.4047, 0.8828, 0.8732, 0.5743, 0.1091, 0.0381))
 HARTMANN6_MAX = 3.32237
 HARTMANN6_ARGMAX = (0.20169, 0.150011, 0.476874, 0.275332, 0.311652, 0.6573)
-SPEED_ARGMAX = (0.8, 0.7, 0.3, 0.5, 0.75, 0.2, 0.5)
+#: Which unit coordinate feeds each Hartmann-6 input: inputs 3, 4, 5 come from the front and back
+#: wheg lengths and the slow arc's end.
+HARTMANN6_ORDER = (0, 1, 2, 4, 5, 3)
+HARTMANN6_ARGMAX_U = tuple(HARTMANN6_ARGMAX[HARTMANN6_ORDER.index(i)] for i in range(6))
+SPEED_ARGMAX = (0.8, 0.7, 0.3, 0.5, 0.2, 0.35, 0.5)
 
 
 def hartmann6(x: tuple[float, ...] | list[float]) -> float:
@@ -52,7 +58,7 @@ def _metrics(design: Design, terrain: str, duration_s: float, seed: int) -> dict
     if not isinstance(terrain, str):
         raise ValueError(f"terrain must be a name, got {terrain!r}")
     u = design_to_unit(design)
-    efficiency = hartmann6(u[:6])
+    efficiency = hartmann6([u[i] for i in HARTMANN6_ORDER])
     speed = speed_bowl(u)
     distance = speed * duration_s
     energy = distance / efficiency if efficiency > 0 else float("inf")

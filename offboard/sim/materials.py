@@ -18,6 +18,7 @@ from collections.abc import Mapping
 from dataclasses import asdict, dataclass, fields
 from typing import Any
 
+from shared.buildability import MINIRHEX
 from shared.xl320_motor import XL320, MotorSpec, MotorSpecError
 
 # PLA, printed at 100 % infill (2.5-3.5 GPa). 2.8 GPa makes the nominal 58 mm x 1.7 mm wheg
@@ -27,25 +28,31 @@ from shared.xl320_motor import XL320, MotorSpec, MotorSpecError
 PLA_YOUNGS_MODULUS_PA = 2.8e9
 PLA_DENSITY_KG_M3 = 1240.0
 
+# The robot's layout (hips, wheg planes, body, shafts) is ``shared.buildability.MINIRHEX``, the
+# geometry the buildability check uses; here in metres.
+_MM = 1e-3
 # The wheg: a semicircular arc of the design's hip-to-tip length; its width is fixed by the hub.
-WHEG_WIDTH_M = 0.011
+WHEG_WIDTH_M = MINIRHEX.wheg_width_mm * _MM
 # Rubber-coated tips grip; terrains carry contact priority, so their own friction decides.
 WHEG_FRICTION = 1.0
 # Hub and servo horn that turn with each leg (assumption: a few grams of PLA and plastic).
 HUB_MASS_KG = 0.002
 HUB_RADIUS_M = 0.010
+# Each leg's shaft from the body's side to its wheg (the middle legs' cross the front and back
+# whegs' planes): the radius the buildability check assumes.
+SHAFT_RADIUS_M = MINIRHEX.shaft_radius_mm * _MM
 
 # The body: everything that does not turn (plate, six servos, battery, electronics).
 ROBOT_MASS_KG = 0.425              # all in, nominal legs (the robot as built)
-BODY_LENGTH_M = 0.186
-BODY_WIDTH_M = 0.100
+BODY_LENGTH_M = MINIRHEX.body_length_mm * _MM
+BODY_WIDTH_M = MINIRHEX.body_width_mm * _MM
 # Not published: the servo stack plus battery is about 40 mm tall; the hip axes sit at mid-height.
-BODY_HEIGHT_M = 0.040
+BODY_HEIGHT_M = MINIRHEX.body_height_mm * _MM
 BODY_FRICTION = 0.5                # acrylic plate
-HIP_X_M = {"front": 0.065, "middle": 0.0, "back": -0.065}
+HIP_X_M = {p: x * _MM for p, x in MINIRHEX.hip_x_mm.items()}
 # Wheg mid-planes: just outside the body's side (half the 11 mm width plus 2 mm clearance);
 # the middle legs sit 14.5 mm further out so that they pass the front and back whegs.
-HIP_Y_M = {"front": 0.0575, "middle": 0.0720, "back": 0.0575}
+HIP_Y_M = {p: y * _MM for p, y in MINIRHEX.wheg_plane_y_mm.items()}
 
 # Motor and battery.
 MOTOR: MotorSpec = XL320

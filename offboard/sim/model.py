@@ -52,6 +52,8 @@ HFIELD_COLLISION = "ellipsoid"
 ELLIPSOID_OVERLAP = 1.15
 #: Clearance between the robot's lowest point and the terrain in the home keyframe (it drops in).
 SPAWN_CLEARANCE_M = 0.002
+#: The shaft stops this short of its own wheg's inner face (the wheg's hub boss fills the gap).
+SHAFT_GAP_M = 0.0005
 
 
 class ModelError(ValueError):
@@ -186,7 +188,7 @@ def _defaults_xml(spec: RobotSpec, motor: MotorSpec, supply_v: float) -> str:
     gain = motor.drive_gain_nm(supply_v)
     return f"""  <default>
     <default class="minirhex">
-      <geom contype="1" conaffinity="0" condim="3"/>
+      <geom contype="1" conaffinity="1" condim="3"/>
       <joint type="hinge" axis="0 1 0"/>
       <default class="visual"><geom group="2" contype="0" conaffinity="0" density="0" material="body"/></default>
       <default class="collision"><geom group="3" friction="{_f(materials.BODY_FRICTION, 0.005, 0.0001)}"/></default>
@@ -217,6 +219,21 @@ def robot_xml(design: Design, n_links: int = materials.LINKS_PER_WHEG, params: S
     return _robot_xml(spec, params.motor, params.supply_voltage_v, fixed_base, "", collision)
 
 
+def _shaft_xml(leg_number: int, position: str, side: int) -> str:
+    """The leg's shaft from the body's side to its wheg's inner face, turning with the hip: the part
+    a neighbouring wheg can hit (the middle legs' shafts cross the front and back whegs' planes)."""
+    # Across the body in the hip's frame (outward = +), from the body's side to the wheg.
+    start = 0.5 * materials.BODY_WIDTH_M - materials.HIP_Y_M[position]
+    end = -(0.5 * materials.WHEG_WIDTH_M + SHAFT_GAP_M)
+    centre = side * 0.5 * (start + end)
+    size = _f(materials.SHAFT_RADIUS_M, 0.5 * (end - start))
+    return "\n".join([
+        f'        <geom class="visual" type="cylinder" size="{size}" pos="{_f(0, centre, 0)}"'
+        f' quat="0.707107 0.707107 0 0" material="hub"/>',
+        f'        <geom class="collision" name="shaft_{leg_number}" type="cylinder" size="{size}"'
+        f' pos="{_f(0, centre, 0)}" quat="0.707107 0.707107 0 0"/>'])
+
+
 def _robot_xml(spec: RobotSpec, motor: MotorSpec, supply_v: float, fixed_base: bool, name_suffix: str,
                collision: str = "capsule") -> str:
     lx, ly, lz = materials.BODY_LENGTH_M, materials.BODY_WIDTH_M, materials.BODY_HEIGHT_M
@@ -232,6 +249,7 @@ def _robot_xml(spec: RobotSpec, motor: MotorSpec, supply_v: float, fixed_base: b
             f'        <inertial pos="0 0 0" mass="{materials.HUB_MASS_KG:.6g}" diaginertia="{_f(hub_i / 2, hub_i, hub_i / 2)}"/>',
             f'        <geom class="visual" type="cylinder" size="{_f(materials.HUB_RADIUS_M, 0.004)}"'
             f' quat="0.707107 0.707107 0 0" material="hub"/>',
+            _shaft_xml(leg.number, leg.position, 1 if leg.side == "left" else -1),
             _wheg_xml(leg.number, wheg, "        ", collision),
             "      </body>",
         ]))
