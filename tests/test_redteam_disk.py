@@ -123,4 +123,5 @@ def test_disk_full_from_the_start(tmp_path):
             assert ping["mode"] == "stop"
     finally:
         _stop(proc)
-    assert sorted(p.name for p in state.iterdir() if p.stat().st_size) == []  # nothing half-written either
+    # Nothing stored, nor half-written.
+    assert [p.name for p in state.iterdir() if p.is_file() and p.stat().st_size] == []
