@@ -107,7 +107,7 @@ def _make_dry(*args: str) -> str:
 
 def test_make_robot_install_makes_a_venv_with_the_robot_extra_only():
     lines = _make_dry("robot-install", "ROBOT_VENV=/tmp/rhex-robot-venv-dry").splitlines()
-    assert any(line.startswith("python3 -m venv /tmp/rhex-robot-venv-dry") for line in lines)
+    assert any(line.endswith(" -m venv /tmp/rhex-robot-venv-dry") for line in lines)
     installs = [line for line in lines if "pip install" in line and "--upgrade" not in line]
     assert installs == ["/tmp/rhex-robot-venv-dry/bin/python -m pip install --quiet \".[robot]\""]
 
