@@ -147,3 +147,18 @@ def test_replayed_frame_is_refused(robot):
                         got = decode_reply(text)
             reasons.append("ack" if got.ok else got.reason)
     assert reasons == ["ack", messages.REPLAY]
+
+
+def test_status_says_the_link_is_authenticated(robot):
+    assert robot.status()["link"]["auth"] == "hmac-sha256"
+
+
+def test_an_unkeyed_robot_refuses_to_start_unless_told_insecure(hardware, tmp_path):
+    import subprocess
+
+    from hil.suite.harness import module_cmd
+
+    # (An insecure robot's warning and status: hil/suite/test_hil_safe_stop.py, whose robot has no key.)
+    refused = subprocess.run(module_cmd("firmware_py.cli", "run", "--bus", hardware.bus_path, "--link", "pty",
+                                        "--state-dir", tmp_path / "state"), capture_output=True, text=True, timeout=30)
+    assert refused.returncode == 2 and "no key" in refused.stderr and "--insecure" in refused.stderr

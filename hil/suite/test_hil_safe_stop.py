@@ -37,6 +37,8 @@ def test_after_sigkill_safe_stop_as_systemd_runs_it_stops_every_servo(hardware, 
     bot = start_robot(hardware, tmp_path / "state", start_mode="walk")
     status = bot.wait_for(lambda s: s["mode"] == "walk" and s["torque_on"], timeout_s=10)
     assert status["fault"] is None
+    # The rig starts it without a key (--insecure): it says so, at start and in status.
+    assert status["link"]["auth"] == "insecure" and "NOT authenticated" in bot.log_text
     time.sleep(2.5)  # past the start-up ramp: every leg turning
     bot.service.signal(signal.SIGKILL)
     bot.service.wait(10)
