@@ -40,9 +40,9 @@ def test_metrics_are_json_with_units_in_their_names(flat):
     assert flat["mechanical_energy_j"] < flat["electrical_energy_j"]
 
 
-def test_ramp_is_too_slippery_for_the_nominal_design(flat):
+def test_ramp_leaves_the_nominal_design_15_to_25_percent_of_its_flat_speed(flat):
     ramp = evaluate(nominal_design(), "ramp")
-    assert ramp["speed_mps"] < 0.2 * flat["speed_mps"]
+    assert 0.15 * flat["speed_mps"] < ramp["speed_mps"] < 0.25 * flat["speed_mps"]
 
 
 def test_same_arguments_same_metrics_and_the_seed_changes_rough():

@@ -1,0 +1,34 @@
+"""The built-in terrains are real tests: rough costs the nominal, the stairs outlast a fast design."""
+
+from __future__ import annotations
+
+import statistics
+
+import pytest
+
+from offboard.sim.terrains import load_terrain
+from offboard.sim.trial import run_trial
+from shared.schema import Design, Gait, Morphology, nominal_design
+
+#: The fastest speed-optimised design of the campaign before issue 14 (docs/results_designs/sop-stairs.json).
+FAST = Design(Gait(0.853, 0.162, -53.95, 12.66), Morphology(78.54, 42.40, 3.87))
+
+
+@pytest.fixture(scope="module")
+def flat():
+    return run_trial(nominal_design(), "flat")[0]
+
+
+def test_rough_costs_the_nominal_at_least_a_quarter_of_its_flat_efficiency(flat):
+    rough = [run_trial(nominal_design(), "rough", seed=seed)[0] for seed in (0, 1, 2)]
+    assert not any(m["fell"] for m in rough)
+    mean = statistics.mean(m["efficiency_m_per_j"] for m in rough)
+    assert mean < 0.75 * flat["efficiency_m_per_j"]
+
+
+def test_the_stairs_outlast_a_fast_designs_ten_seconds():
+    spec = load_terrain("stairs")
+    flight_end_m = spec["landing_m"] + spec["count"] * spec["run_m"]
+    _, plant = run_trial(FAST, "stairs")
+    (x, _, z), _ = plant.body_pose()
+    assert x < flight_end_m and z > 0.25  # still on the steps, well above the floor
