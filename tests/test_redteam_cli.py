@@ -257,3 +257,14 @@ def test_a_seed_past_what_a_run_can_read_back_is_refused(capsys, command):
     with pytest.raises(SystemExit) as info:
         codesign_main([command, *(["examples/nominal.json"] if command == "evaluate" else []), "--seed", "9" * 30])
     assert info.value.code == 2 and "too large" in capsys.readouterr().err
+
+
+@pytest.mark.timeout(60)
+def test_an_endless_design_on_standard_input_is_refused(tmp_path):
+    import subprocess
+    import sys
+
+    with open("/dev/zero", "rb") as endless:
+        result = subprocess.run([sys.executable, "-m", "offboard.cli", "validate", "-"], stdin=endless,
+                                capture_output=True, text=True, timeout=50)
+    assert result.returncode == 2 and "larger than" in result.stderr and "internal error" not in result.stderr
