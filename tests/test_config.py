@@ -112,3 +112,8 @@ def test_insecure_link_is_an_explicit_setting_that_contradicts_a_key_file():
 def test_robot_name_is_bounded_so_status_stays_small():
     with pytest.raises(ConfigError, match="robot.name"):
         parse_config(f'[robot]\nname = "{"n" * 500}"\n')
+
+
+def test_an_endless_config_file_is_refused_after_the_size_limit():
+    with pytest.raises(ConfigError, match="at most"):
+        load_config("/dev/zero")
