@@ -184,8 +184,8 @@ class RobotPlant:
         qvel = self._qvel_view.tolist()
         w1 = self._speeds = [s * qvel[i] for s, i in zip(self._mirror, self._hip_dof_list)]
         # Midpoint rule over the hold (u is constant during it): one evaluation of the shared model.
-        electrical, mechanical, signed, peak = servo_group_powers(
-            u, [0.5 * (a + b) for a, b in zip(w0, w1)], self._supply_v, None if self._all_on else on, self.motor)
+        electrical, mechanical, signed, peak = self._hold_powers(
+            u, [0.5 * (a + b) for a, b in zip(w0, w1)], None if self._all_on else on)
         dt = steps * self._timestep
         self.electrical_energy_j += electrical * dt
         self.mechanical_energy_j += mechanical * dt
@@ -198,6 +198,12 @@ class RobotPlant:
         if c < self._cos_max_tilt:
             self._cos_max_tilt = c
             self.max_tilt_rad = math.acos(max(-1.0, c))
+
+    def _hold_powers(self, ratios: list[float], speeds_rad_s: list[float],
+                     enabled: list[bool] | None) -> tuple[float, float, float, float]:
+        """(supply W, mechanical W, signed W, peak load N m) of the six servos over one hold: one
+        evaluation of the shared motor model (a plant whose servos differ overrides this)."""
+        return servo_group_powers(ratios, speeds_rad_s, self._supply_v, enabled, self.motor)
 
     def _refresh(self) -> None:
         """Cache the state the read-outs use (valid until the next ``advance`` or ``reset``)."""
