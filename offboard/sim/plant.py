@@ -87,7 +87,8 @@ class RobotPlant:
         self._actuators = [m.actuator(f"servo_{leg.number}").id for leg in LEGS]
         self._base = m.body("base").id
         self._mirror = MIRROR_SIGNS
-        self._bias_on = float(m.actuator_biasprm[self._actuators[0], 2])
+        # Each servo's back-EMF damping with torque on (one value per actuator: servos may differ).
+        self._bias_on = [float(m.actuator_biasprm[a, 2]) for a in self._actuators]
         self._home = m.key("home").id
         self._supply_v = float(self.params.supply_voltage_v if supply_voltage_v is None else supply_voltage_v)
         self._continuous_nm = self.motor.continuous_torque_nm
@@ -105,8 +106,8 @@ class RobotPlant:
         self._torque_on = [True] * N_LEGS
         self._all_on = True
         self.data.ctrl[:] = 0.0
-        for a in self._actuators:
-            self.model.actuator_biasprm[a, 2] = self._bias_on
+        for a, bias in zip(self._actuators, self._bias_on):
+            self.model.actuator_biasprm[a, 2] = bias
         self._refresh()
         self._unchecked_steps = 0
         self.start_scoring()
@@ -168,8 +169,8 @@ class RobotPlant:
             old = self._torque_on
             self._torque_on = self._merge(torque_enabled, self._torque_on, "torque_enabled", bool)
             if old != self._torque_on:
-                for a, on in zip(self._actuators, self._torque_on):
-                    self.model.actuator_biasprm[a, 2] = self._bias_on if on else 0.0
+                for a, on, bias in zip(self._actuators, self._torque_on, self._bias_on):
+                    self.model.actuator_biasprm[a, 2] = bias if on else 0.0
                 self._all_on = all(self._torque_on)
         on = self._torque_on
         u = self._ratios if self._all_on else [r if e else 0.0 for r, e in zip(self._ratios, on)]
