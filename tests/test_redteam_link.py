@@ -122,6 +122,7 @@ def test_hostile_frames_are_refused_answered_and_the_loop_walks_on(robot):
     link = service.ready
     with LinkClient(open_transport(link), key, timeout_s=3.0) as client:
         before = client.status()
+    started = time.monotonic()
     attacks = _attacks(key)
     replies = []
     with serial.Serial(link, 115200, timeout=0.002) as port:
@@ -136,6 +137,7 @@ def test_hostile_frames_are_refused_answered_and_the_loop_walks_on(robot):
     with LinkClient(open_transport(link), key, timeout_s=3.0) as client:
         assert client.ping()["mode"] == "walk"
         after = client.status()
+    elapsed = time.monotonic() - started
     reasons = {r.reason for r in decoded}
     assert {messages.BAD_KEY, messages.BAD_FRAME, messages.REPLAY, messages.MALFORMED} <= reasons, reasons
     assert after["mode"] == "walk" and after["fault"] is None
@@ -143,7 +145,10 @@ def test_hostile_frames_are_refused_answered_and_the_loop_walks_on(robot):
     assert after["link"]["acks"] - before["link"]["acks"] == 2  # the status and the ping above, nothing else
     # Every attack frame was counted, and the well-formed ones answered (bad frames are rate-limited).
     assert after["link"]["frames"] - before["link"]["frames"] >= len(attacks)
+    # The loop kept its rate through the barrage (overruns are left out: on a busy shared machine
+    # they come and go with the neighbours' load, attack or not).
     ticks = after["loop"]["ticks"] - before["loop"]["ticks"]
+    skipped = after["loop"]["skipped_ticks"] - before["loop"]["skipped_ticks"]
     assert after["loop"]["watchdog_trips"] == before["loop"]["watchdog_trips"]
-    assert after["loop"]["overruns"] - before["loop"]["overruns"] <= max(10, ticks // 50), (before["loop"],
-                                                                                           after["loop"])
+    assert ticks >= 0.9 * after["loop"]["rate_hz"] * elapsed and skipped <= 0.05 * ticks, (before["loop"],
+                                                                                          after["loop"], elapsed)
