@@ -12,6 +12,7 @@ COMMANDS = (
     "hil.commands.bus",
     "hil.commands.power",
     "hil.commands.twin_check",
+    "hil.commands.twin_distance",
 )
 
 

@@ -31,6 +31,11 @@ Power: ``supply_current_a`` is the mean supply current over the last physics hol
 simulation's own electrical-energy accounting (``shared.xl320_motor``, idle draw included), so a
 power sensor that integrates it measures the energy ``rhex-codesign evaluate`` would count.
 
+A reality gap: with a plant file (``hil.plant_file``, ``rhex-hil bus --twin --plant FILE``) the
+robot is the file's (other motor constants, servo-to-servo spread, a heavier body) and its sensors
+are noisy; ``TwinBus.track`` (``hil.twin_distance.PoseTrack``) keeps the body's pose for the
+twin's distance hook, where a tracker would stand.
+
 Telemetry: ``TwinBus.snapshot()`` adds a ``"twin"`` object to every bus telemetry line::
 
     "twin": {"sim_t_s": 12.345,          # simulated time since the twin started
@@ -144,12 +149,14 @@ class TwinWorld:
 
     def __init__(self, plant: RobotPlant, servo_ids: Sequence[int] = tuple(leg.number for leg in LEGS), *,
                  hold: bool = False, thermal: ThermalModel | None = None,
-                 ambient_c: float = DEFAULT_AMBIENT_C) -> None:
+                 ambient_c: float = DEFAULT_AMBIENT_C, noise: Any = None) -> None:
         ids = tuple(int(i) for i in servo_ids)
         if len(ids) != len(LEGS) or len(set(ids)) != len(ids):
             raise TwinError(f"the twin needs six different servo IDs, one per leg 1..6, got {servo_ids!r}")
         self.robot = plant
         self.servo_ids = ids
+        #: Sensor noise of a plant file (``hil.plant_file.SensorNoise``): positions and supply current.
+        self.noise = noise if noise is not None and noise.active else None
         self.thermal = thermal or ThermalModel()
         self.ambient_c = float(ambient_c)
         self.timestep_s = plant.timestep_s
@@ -168,24 +175,31 @@ class TwinWorld:
 
     @classmethod
     def from_design(cls, design: Design, terrain: str = "flat", seed: int = 0, *, config: Any = None,
-                    supply_v: float = DEFAULT_SUPPLY_V, settle_s: float = SETTLE_S, hold: bool = True) -> TwinWorld:
+                    supply_v: float = DEFAULT_SUPPLY_V, settle_s: float = SETTLE_S, hold: bool = True,
+                    plant_file: Any = None) -> TwinWorld:
         """The twin of ``design`` on ``terrain``, servo IDs and zero offsets from a ``RobotConfig``
         (``firmware_py.config``; None: the defaults the runtime uses without a config file).
 
         It starts as ``evaluate``'s trial does: the home keyframe (legs at the stand pose), then
         ``settle_s`` of standing under the robot's controller, so the robot rests on its whegs. With ``hold`` the physics then waits for the
         runtime: the robot stays in that pose until a servo's torque is first enabled (otherwise
-        its unpowered legs would fold under it while the runtime starts).
+        its unpowered legs would fold under it while the runtime starts). ``plant_file``
+        (``hil.plant_file.PlantFile``) makes the robot the file's instead of the simulator's defaults.
         """
         if config is None:
             from firmware_py.config import RobotConfig
 
             config = RobotConfig()
-        plant = RobotPlant(design, terrain, seed, supply_voltage_v=supply_v, zero_offsets_rad=config.zero_offsets_rad)
+        if plant_file is None:
+            plant = RobotPlant(design, terrain, seed, supply_voltage_v=supply_v,
+                               zero_offsets_rad=config.zero_offsets_rad)
+        else:
+            plant = plant_file.build(design, terrain, seed, supply_voltage_v=supply_v,
+                                     zero_offsets_rad=config.zero_offsets_rad)
         if settle_s > 0.0:
             controller = RobotController(design.gait, default_mounts(plant.zero_offsets_rad), config.controller_settings)
             stand_to_settle(plant, controller, settle_s)
-        return cls(plant, config.servo_ids, hold=hold)
+        return cls(plant, config.servo_ids, hold=hold, noise=None if plant_file is None else plant_file.noise)
 
     # --- PlantWorld ------------------------------------------------------------------------------
     def plant(self, slot: int) -> TwinServo:
@@ -231,6 +245,8 @@ class TwinWorld:
         plant = self.robot
         legs = plant.leg_angles_rad()
         self._servo_pos = [s * q + z for s, q, z in zip(MIRROR_SIGNS, legs, plant.zero_offsets_rad)]
+        if self.noise is not None:
+            self._servo_pos = self.noise.positions(self._servo_pos)
         self._servo_speed = plant.servo_speeds_rad_s()
         if self.holding:
             # Waiting for the runtime: the servos are unpowered (torque off), drawing idle current.
@@ -264,7 +280,10 @@ class TwinWorld:
 
     @property
     def supply_current_a(self) -> float:
-        """Mean battery current over the last physics hold (A), idle draw included."""
+        """Mean battery current over the last physics hold (A), idle draw included (and a plant
+        file's sensor noise: this is what the power sensor reads)."""
+        if self.noise is not None:
+            return self.noise.current(self._supply_current)
         return self._supply_current
 
     def mark(self) -> None:
@@ -311,6 +330,8 @@ class TwinBus(SimulatedBus):
         self._write_interval_s: deque[float] = deque(maxlen=TIMING_WINDOW)
         super().__init__(ids, world=world, **kwargs)
         self.twin: TwinWorld = world
+        #: Where the body was, on the bus's clock (``hil.twin_distance.PoseTrack``), if asked for.
+        self.track: Any = None
 
     @property
     def supply_current_a(self) -> float:
@@ -329,6 +350,8 @@ class TwinBus(SimulatedBus):
             if span <= 0.0:
                 return
             cost = self.cost_clock() - c0
+            if self.track is not None:
+                self.track.record(self._now, *self.twin.robot.body_pose())
             self._window_cost += cost
             self._window_span += span
             if self._window_span >= LOAD_WINDOW_S:

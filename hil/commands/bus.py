@@ -1,7 +1,9 @@
 """``rhex-hil bus --pty``: serve simulated XL-320s on a pseudo-terminal until SIGINT/SIGTERM.
 
 With ``--twin`` the servos drive the MuJoCo MiniRHex (``hil.twin``); with ``--power-socket`` a simulated
-INA chip in the same process reads the bus's supply voltage and total current.
+INA chip in the same process reads the bus's supply voltage and total current. ``--plant FILE`` makes
+the twin a robot other than the simulator's defaults (``hil.plant_file``); ``--distance-socket PATH``
+answers how far it walked between two moments (``hil.twin_distance``, printed as ``DISTANCE <path>``).
 
 With ``--factory N`` the bus holds N factory-fresh XL-320s (ID 1, baud register 3 = 1 Mbps,
 return delay 250 = 500 us, joint mode, status return level 2), none plugged in. Each line
@@ -21,6 +23,8 @@ import signal
 import sys
 
 from shared.cli import CliError, non_negative_int, positive_float, positive_int
+
+DEFAULT_SUPPLY_V = 7.4
 
 log = logging.getLogger(__name__)
 
@@ -69,7 +73,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "return delay")
     p.add_argument("--fault", action="append", default=[], metavar="SPEC", help="inject a fault (see below)")
     p.add_argument("--seed", type=non_negative_int, default=0, help="seed for random faults and --initial-deg random")
-    p.add_argument("--supply-v", type=positive_float, default=7.4, help="supply voltage (default 7.4 V, 2S LiPo)")
+    p.add_argument("--supply-v", type=positive_float, default=DEFAULT_SUPPLY_V,
+                   help="supply voltage (default 7.4 V, 2S LiPo; with --twin a plant file's supply_voltage_v sets it)")
     p.add_argument("--return-delay-us", type=int, default=None,
                    help="initial return delay of every servo in microseconds (0..508, even; default: factory 500)")
     p.add_argument("--wheel", action="store_true", help="start the servos in wheel mode (factory: joint mode)")
@@ -94,6 +99,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     twin.add_argument("--robot-config", default=None, metavar="FILE",
                       help="with --twin: the robot's TOML config, for its servo IDs and zero offsets "
                            "(default: the runtime's defaults, IDs 1-6 = legs 1-6)")
+    twin.add_argument("--plant", default=None, metavar="PLANT.json",
+                      help="with --twin: a plant file (hil/plant_file.py): the robot's constants where they differ "
+                           "from the simulator's defaults, servo-to-servo spread, sensor noise, a body mass offset; "
+                           "only the twin reads it")
+    twin.add_argument("--distance-socket", default=None, metavar="PATH",
+                      help="with --twin: answer distance queries on this Unix socket (rhex-hil twin-distance "
+                           "--socket PATH prints how far the robot walked in a trial), as a tracker would")
     twin.add_argument("--no-hold", action="store_true",
                       help="with --twin: run the physics from the start (default: the settled robot waits in "
                            "its start pose until a servo's torque is first enabled)")
@@ -150,8 +162,9 @@ def build_bus(args: argparse.Namespace):
         eeprom["control_mode"] = 1
     if args.twin:
         return _build_twin(args, ids, faults, eeprom)
-    if args.design is not None or args.robot_config is not None or args.no_hold:
-        raise CliError("--design, --robot-config and --no-hold go with --twin")
+    if args.design is not None or args.robot_config is not None or args.no_hold or args.plant is not None \
+            or args.distance_socket is not None:
+        raise CliError("--design, --robot-config, --plant, --distance-socket and --no-hold go with --twin")
     world = default_world(ids, initial_angles_rad=angles, supply_v=args.supply_v,
                           load=LoadModel(inertia_kg_m2=args.load_inertia, coulomb_nm=args.load_friction))
     if args.factory is not None:
@@ -180,6 +193,7 @@ def _build_twin(args: argparse.Namespace, ids, faults, eeprom):
     """The twin bus: the servos of the robot config drive the MuJoCo robot of ``--design``."""
     from firmware_py.config import load_config
     from firmware_py.errors import ConfigError
+    from hil.plant_file import PlantFileError, load_plant_file
     from hil.twin import TwinBus, TwinError, TwinWorld
     from offboard.sim.terrains import TerrainError
     from shared.design_io import read_design_arg
@@ -204,10 +218,23 @@ def _build_twin(args: argparse.Namespace, ids, faults, eeprom):
             raise CliError(f"--ids {args.ids} are not the robot config's servo IDs "
                            f"{','.join(map(str, config.servo_ids))}: with --twin the bus has one servo per leg")
         ids = config.servo_ids
+    plant = None
+    supply_v = args.supply_v
+    if args.plant is not None:
+        try:
+            plant = load_plant_file(args.plant)
+        except PlantFileError as exc:
+            raise CliError(f"--plant: {exc}") from None
+        if plant.supply_voltage_v is not None:
+            if args.supply_v != DEFAULT_SUPPLY_V and args.supply_v != plant.supply_voltage_v:
+                raise CliError(f"--supply-v {args.supply_v:g} and the plant file's supply_voltage_v "
+                               f"{plant.supply_voltage_v:g} disagree: give the supply in one place")
+            supply_v = plant.supply_voltage_v
+        log.info("twin plant from %s: %s", args.plant, plant.describe())
     try:
-        world = TwinWorld.from_design(design, args.terrain, args.seed, config=config, supply_v=args.supply_v,
-                                      hold=not args.no_hold)
-        return TwinBus(world, ids, realtime=args.realtime, faults=faults, seed=args.seed, supply_v=args.supply_v,
+        world = TwinWorld.from_design(design, args.terrain, args.seed, config=config, supply_v=supply_v,
+                                      hold=not args.no_hold, plant_file=plant)
+        return TwinBus(world, ids, realtime=args.realtime, faults=faults, seed=args.seed, supply_v=supply_v,
                        eeprom=eeprom)
     except (TerrainError, TwinError) as exc:
         raise CliError(str(exc)) from None
@@ -247,6 +274,7 @@ def run(args: argparse.Namespace) -> int:
         raise CliError("choose a transport: --pty (the only one so far)")
     bus = build_bus(args)
     power = _power_server(args, bus)
+    distance = _distance_server(args, bus)
     telemetry = None
     if args.telemetry == "-":
         telemetry = sys.stderr
@@ -271,9 +299,21 @@ def run(args: argparse.Namespace) -> int:
         except PowerServerError as exc:
             server.close()
             raise CliError(f"--power-socket: {exc}") from None
+    if distance is not None:
+        from hil.twin_distance import DistanceError
+
+        try:
+            distance.start()
+        except DistanceError as exc:
+            server.close()
+            if power is not None:
+                power.stop()
+            raise CliError(f"--distance-socket: {exc}") from None
     print(f"BUS {server.path}", flush=True)
     if power is not None:
         print(f"POWER {power.path}", flush=True)
+    if distance is not None:
+        print(f"DISTANCE {distance.path}", flush=True)
     try:
         server.serve_forever()
     except _simulation_errors() as exc:
@@ -283,9 +323,21 @@ def run(args: argparse.Namespace) -> int:
         server.close()
         if power is not None:
             power.stop()
+        if distance is not None:
+            distance.stop()
         if telemetry is not None and telemetry is not sys.stderr:
             telemetry.close()
     return 0
+
+
+def _distance_server(args: argparse.Namespace, bus):
+    """The twin's distance hook on ``--distance-socket`` (``hil.twin_distance``); None without it."""
+    if args.distance_socket is None:
+        return None
+    from hil.twin_distance import DistanceServer, PoseTrack
+
+    bus.track = PoseTrack()
+    return DistanceServer(args.distance_socket, bus.track, bus_clock=bus.clock)
 
 
 def _control_channel(args: argparse.Namespace) -> dict:
