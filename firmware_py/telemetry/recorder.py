@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import collections
 import logging
+import os
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -43,6 +44,8 @@ MAX_QUEUE = 4000
 RETRY_S = 30.0
 #: Records encoded between two yields of the GIL to the control loop.
 BATCH = 40
+#: The writer thread's nice value (the loop's is the process's).
+WRITER_NICE = 10
 
 _TICK, _HEALTH, _POWER, _EVENT = range(4)
 
@@ -263,6 +266,11 @@ class Recorder:
     # ------------------------------------------------------------------ the writer thread
 
     def _run(self) -> None:
+        try:
+            # Under CPU contention the control loop's thread goes first (Linux: a thread id is a process id).
+            os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), WRITER_NICE)
+        except (AttributeError, OSError):
+            pass
         next_sync = time.monotonic() + self.config.flush_s
         while True:
             self.writer_cpu_s = time.thread_time()

@@ -17,7 +17,7 @@ class TelemetryConfig:
     enabled: bool = True
     #: Where the MCAP files go; None: the ``telemetry`` folder of the runtime's state directory.
     directory: Path | None = None
-    #: All log files together stay under this: the oldest are deleted first (200 MB: about 2.5 h of walking).
+    #: All log files together stay under this: the oldest are deleted first (200 MB: about 3.5 h of walking).
     max_total_bytes: int = 200_000_000
     #: A new file every this many seconds of records (and at each trial start and stop).
     rotate_s: float = 60.0
@@ -26,6 +26,7 @@ class TelemetryConfig:
     #: Records reach the file (a complete MCAP chunk, fsynced) at least this often: what SIGKILL or a
     #: power cut can lose.
     flush_s: float = 0.5
-    #: MCAP chunk compression. zstd: 2.7x less disk than none for the same writer CPU (docs/telemetry.md);
-    #: the ``mcap`` package installs zstandard and lz4 whatever is chosen.
-    compression: str = "zstd"
+    #: MCAP chunk compression. lz4 files are half the size of uncompressed ones and pull 15 % faster
+    #: (the link's zlib still finds redundancy lz4 left); zstd takes the least disk but pulls slower
+    #: (docs/telemetry.md). The ``mcap`` package installs zstandard and lz4 whatever is chosen.
+    compression: str = "lz4"
