@@ -6,8 +6,8 @@ import math
 from typing import Any
 
 from firmware_py.config import RobotConfig
-from shared.buehler import clock_for
 from shared.angles import wrap_angle
+from shared.buehler import clock_for
 from shared.legs import PHASE_OFFSETS
 from shared.schema import Gait
 from shared.xl320_units import servo_to_leg_angle

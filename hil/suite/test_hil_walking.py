@@ -17,8 +17,8 @@ import time
 import pytest
 
 from hil.suite.legs import CONFIG, tracking_errors_deg
-from shared.buehler import clock_for
 from shared.angles import wrap_angle
+from shared.buehler import clock_for
 from shared.legs import PHASE_OFFSETS
 from shared.schema import Gait
 
