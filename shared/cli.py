@@ -87,7 +87,7 @@ def run(prog: str, description: str, command_modules: Sequence[str],
         getattr(args, dest).extend(unknown)
     func: Callable[[argparse.Namespace], int | None] = args.func
     root = logging.getLogger()
-    level_before = root.level
+    levels_before = {name: logging.getLogger(name).level for name in ("", *logs.PACKAGES)}
     handler = logs.configure(prog, args.log_verbose - args.log_quiet)
     try:
         if log.isEnabledFor(logging.DEBUG):
@@ -96,7 +96,8 @@ def run(prog: str, description: str, command_modules: Sequence[str],
     finally:
         # The command is over; a caller in the same process (a test, a script) gets its logging back.
         root.removeHandler(handler)
-        root.setLevel(level_before)
+        for name, level in levels_before.items():
+            logging.getLogger(name).setLevel(level)
 
 
 def _version() -> str:

@@ -2,7 +2,8 @@
 
 Every module logs through ``logging.getLogger(__name__)``; ``configure`` (called once by each
 command-line entry point) sets the level from ``-v``/``-q`` and the format: a plain
-``prog: LEVEL message`` on a terminal, and on the robot under systemd (``JOURNAL_STREAM`` set) a
+``prog: LEVEL message`` on a terminal (the project's own loggers at the chosen level, libraries'
+at WARNING), and on the robot under systemd (``JOURNAL_STREAM`` set) a
 ``<N>`` syslog priority prefix that journald turns into the entry's priority, without a timestamp
 of our own (journald stamps every line).
 
@@ -22,6 +23,9 @@ from collections.abc import Callable
 #: syslog priorities of the ``<N>`` prefix journald reads (sd-daemon(3)).
 _SYSLOG_PRIORITY = {logging.CRITICAL: 2, logging.ERROR: 3, logging.WARNING: 4, logging.INFO: 6, logging.DEBUG: 7}
 _HANDLER_NAME = "rhex-codesign"
+#: The project's packages: ``-v``/``-q`` set their level; libraries' loggers stay at WARNING (a
+#: library's INFO line, such as PyOpenGL's on import, is not ours to report).
+PACKAGES = ("shared", "firmware_py", "offboard", "hil")
 
 
 class _JournaldFormatter(logging.Formatter):
@@ -57,7 +61,10 @@ def configure(prog: str, verbosity: int = 0, *, journald: bool | None = None,
     for old in [h for h in root.handlers if h.get_name() == _HANDLER_NAME]:
         root.removeHandler(old)
     root.addHandler(handler)
-    root.setLevel(level_for(verbosity))
+    level = level_for(verbosity)
+    root.setLevel(max(level, logging.WARNING))
+    for name in PACKAGES:
+        logging.getLogger(name).setLevel(level)
     return handler
 
 

@@ -117,3 +117,24 @@ def test_a_command_leaves_the_callers_logging_as_it_found_it(capsys):
     handlers, level = list(root.handlers), root.level
     assert robot_main(_scan("v", "v")) == 0
     assert root.handlers == handlers and root.level == level
+
+
+def test_a_librarys_info_lines_stay_out_of_the_commands_stderr():
+    import io
+
+    from shared import logs
+
+    root = logging.getLogger()
+    before = {name: logging.getLogger(name).level for name in ("", *logs.PACKAGES)}
+    stream = io.StringIO()
+    handler = logs.configure("rhex-hil", 0, journald=False, stream=stream)
+    try:
+        logging.getLogger("OpenGL.acceleratesupport").info("No OpenGL_accelerate module loaded")
+        logging.getLogger("hil.twin").info("the twin's own line")
+        logging.getLogger("OpenGL.acceleratesupport").warning("a library's warning")
+    finally:
+        root.removeHandler(handler)
+        for name, level in before.items():
+            logging.getLogger(name).setLevel(level)
+    text = stream.getvalue()
+    assert "OpenGL_accelerate" not in text and "the twin's own line" in text and "a library's warning" in text
