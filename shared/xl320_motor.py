@@ -17,12 +17,15 @@ the reflected rotor inertia. The motor constants follow from them (``MotorSpec``
 
 - R = V / (I_stall - I_idle): at stall the winding takes the whole voltage;
 - K_e = (V - R I_nl,w) / omega_nl with I_nl,w = I_nl - I_idle: at no load the back-EMF takes the rest;
-- tau_c, K_t: at no load the drive torque is all friction, K_t I_nl,w = tau_c + b omega_nl, and at
-  stall the output gets the drive torque less the Coulomb part, K_t I_stall,w - tau_c = tau_stall.
+- K_t, tau_c, b: at no load the drive torque is all friction, K_t I_nl,w = F = tau_c + b omega_nl,
+  of which the share s (``no_load_viscous_share``) grows with speed (b omega_nl = s F) and the rest
+  is Coulomb; at stall the output gets the drive torque less the Coulomb part,
+  K_t I_stall,w - tau_c = tau_stall, so K_t = tau_stall / (I_stall,w - (1 - s) I_nl,w).
 
 So the model's stall torque, stall current, no-load speed and no-load current are the datasheet's
-(``datasheet_points``; a test pins each). K_t / K_e (about 0.8) is the gearbox's efficiency under
-load; the Coulomb friction (about 0.065 N m) is what the 0.17 A of no-load winding current turns.
+(``datasheet_points``; a test pins each), whatever the share. K_t / K_e (about 0.74 at s = 0.5) is
+the gearbox's efficiency under load; the 0.17 A of no-load winding current turns about 0.066 N m
+of friction, half of it Coulomb (0.033 N m) at the default share.
 
 The simulated servo bus (``hil``) and the MuJoCo model (``offboard``) use these functions, so both
 spend the same energy for the same motion. Pure Python: the robot imports ``shared``.
@@ -59,9 +62,11 @@ class MotorSpec:
     # Quiescent draw of one servo's electronics (MCU, driver, LED off): not in the datasheet, an
     # assumption; the datasheet's currents include it.
     idle_current_a: float = 0.01
-    # The share of the no-load friction that grows with speed (an assumption: plastic spur gears
-    # and brushes are mostly Coulomb); the rest is Coulomb friction, derived.
-    viscous_friction_nm_s: float = 0.0005
+    # The share of the friction turning freely at no-load speed that grows with speed (viscous);
+    # the rest is Coulomb. The datasheet allows 0..1; 0.5 is the neutral choice, and a Coulomb-heavy
+    # split would give the wheel-mode speed a deadband the firmware's tuning (speed proportional to
+    # command) does not show (docs/simulation.md).
+    no_load_viscous_share: float = 0.5
     gear_ratio: float = 238.0
     # Reflected rotor inertia at the output (rotor about 1e-8 kg m^2 times 238^2), an estimate.
     output_inertia_kg_m2: float = 6e-4
@@ -72,19 +77,15 @@ class MotorSpec:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not (value > 0 and math.isfinite(value)):
                 raise MotorSpecError(f"motor {name} must be a positive finite number, got {value!r}")
-        for name in ("idle_current_a", "viscous_friction_nm_s"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not (value >= 0 and math.isfinite(value)):
-                raise MotorSpecError(f"motor {name} must be a non-negative finite number, got {value!r}")
+        value = self.idle_current_a
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not (value >= 0 and math.isfinite(value)):
+            raise MotorSpecError(f"motor idle_current_a must be a non-negative finite number, got {value!r}")
+        value = self.no_load_viscous_share
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0.0 <= value <= 1.0:
+            raise MotorSpecError(f"motor no_load_viscous_share must be a number in [0, 1], got {value!r}")
         if not self.idle_current_a < self.no_load_current_a < self.stall_current_a:
             raise MotorSpecError("motor currents must satisfy idle < no-load < stall, got "
                                  f"{self.idle_current_a!r} / {self.no_load_current_a!r} / {self.stall_current_a!r} A")
-        if self.viscous_friction_nm_s * self.no_load_speed_rad_s >= self.stall_torque_nm:
-            raise MotorSpecError("motor viscous_friction_nm_s is too large: the viscous friction at no-load speed "
-                                 "would exceed the stall torque")
-        if self.coulomb_friction_nm < 0.0:
-            raise MotorSpecError(f"motor viscous_friction_nm_s = {self.viscous_friction_nm_s!r} N m s is more than the "
-                                 "no-load current can turn (the Coulomb friction would be negative)")
 
     # The motor constants, derived from the datasheet points (see the module docstring).
 
@@ -107,14 +108,23 @@ class MotorSpec:
 
     @functools.cached_property
     def torque_constant_nm_per_a(self) -> float:
-        return ((self.stall_torque_nm - self.viscous_friction_nm_s * self.no_load_speed_rad_s)
-                / (self._stall_winding_current_a - self._no_load_winding_current_a))
+        return self.stall_torque_nm / (self._stall_winding_current_a
+                                       - (1.0 - self.no_load_viscous_share) * self._no_load_winding_current_a)
+
+    @functools.cached_property
+    def no_load_friction_nm(self) -> float:
+        """All the friction at the output turning freely at no-load speed (N m)."""
+        return self.torque_constant_nm_per_a * self._no_load_winding_current_a
 
     @functools.cached_property
     def coulomb_friction_nm(self) -> float:
         """Gear and brush friction at the output that does not grow with speed (N m)."""
-        return (self.torque_constant_nm_per_a * self._no_load_winding_current_a
-                - self.viscous_friction_nm_s * self.no_load_speed_rad_s)
+        return (1.0 - self.no_load_viscous_share) * self.no_load_friction_nm
+
+    @functools.cached_property
+    def viscous_friction_nm_s(self) -> float:
+        """Friction at the output per unit of speed (N m s/rad)."""
+        return self.no_load_viscous_share * self.no_load_friction_nm / self.no_load_speed_rad_s
 
     @property
     def gear_efficiency(self) -> float:

@@ -116,7 +116,7 @@ def test_rough_terrain_depends_on_the_seed_and_is_level_under_the_start():
     heights = [1.0 - mujoco.mj_ray(a, data, np.array([x, y, 1.0]), np.array([0, 0, -1.0]), geomgroup, 1, -1, hit)
                for x in (-0.1, 0.0, 0.1) for y in (-0.05, 0.05)]
     assert heights == pytest.approx([0.0] * 6, abs=1e-9)
-    assert a.hfield_size[0][2] <= 0.25 * 0.058 + 1e-9  # bumps up to a quarter of the nominal leg
+    assert a.hfield_size[0][2] <= 0.055 + 1e-9  # bumps up to the terrain file's 55 mm
 
 
 def test_a_design_without_morphology_cannot_become_a_model():

@@ -10,8 +10,9 @@ from offboard.sim.terrains import load_terrain
 from offboard.sim.trial import run_trial
 from shared.schema import Design, Gait, Morphology, nominal_design
 
-#: The fastest speed-optimised design of the campaign before issue 14 (docs/results_designs/sop-stairs.json).
-FAST = Design(Gait(0.853, 0.162, -53.95, 12.66), Morphology(78.54, 42.40, 3.87))
+#: A fast design (0.26 m/s on flat): the campaign's fastest SOP before issue 14
+#: (docs/results_designs/sop-stairs.json) with its front whegs cut to a buildable 57 mm.
+FAST = Design(Gait(0.8, 0.16, -54.0, 12.7), Morphology(57.0, 42.4, 3.87))
 
 
 @pytest.fixture(scope="module")
@@ -29,6 +30,7 @@ def test_rough_costs_the_nominal_at_least_a_quarter_of_its_flat_efficiency(flat)
 def test_the_stairs_outlast_a_fast_designs_ten_seconds():
     spec = load_terrain("stairs")
     flight_end_m = spec["landing_m"] + spec["count"] * spec["run_m"]
-    _, plant = run_trial(FAST, "stairs")
+    metrics, plant = run_trial(FAST, "stairs")
     (x, _, z), _ = plant.body_pose()
+    assert not metrics["fell"] and metrics["distance_m"] > 2.0
     assert x < flight_end_m and z > 0.25  # still on the steps, well above the floor

@@ -59,18 +59,29 @@ def test_derived_constants_are_those_of_a_lossy_dc_motor():
     assert XL320.winding_resistance_ohm == pytest.approx(7.4 / 1.09)
     assert 0.0 < XL320.coulomb_friction_nm < 0.39
     assert 0.5 < XL320.gear_efficiency < 1.0
+    # half the no-load friction is Coulomb, half grows with speed
+    assert XL320.coulomb_friction_nm == pytest.approx(XL320.viscous_friction_nm_s * XL320.no_load_speed_rad_s)
+
+
+@pytest.mark.parametrize("share", [0.0, 0.25, 1.0])
+def test_every_split_of_the_no_load_friction_keeps_the_datasheet_points(share):
+    spec = dataclasses.replace(XL320, no_load_viscous_share=share)
+    assert datasheet_points(spec) == pytest.approx({"stall_torque_nm": 0.39, "stall_current_a": 1.1,
+                                                    "no_load_speed_rad_s": 114 * RPM, "no_load_current_a": 0.18})
+    assert spec.coulomb_friction_nm == pytest.approx((1 - share) * spec.no_load_friction_nm)
 
 
 def test_a_lower_battery_lowers_stall_and_no_load_speed():
     low = datasheet_points(XL320, 6.6)
     assert low["stall_torque_nm"] < 0.39 and low["no_load_speed_rad_s"] < 114 * RPM
-    assert free_running_speed(0.5, V) == pytest.approx(0.4167 * 114 * RPM, rel=1e-3)
+    # at half command the Coulomb part costs a little more than half the speed
+    assert 0.4 * 114 * RPM < free_running_speed(0.5, V) < 0.5 * 114 * RPM
 
 
 def test_impossible_datasheet_points_are_refused_by_name():
     with pytest.raises(MotorSpecError, match="no-load"):
         MotorSpec(no_load_current_a=1.5)
-    with pytest.raises(MotorSpecError, match="viscous_friction_nm_s"):
-        MotorSpec(viscous_friction_nm_s=0.01)
+    with pytest.raises(MotorSpecError, match="no_load_viscous_share"):
+        MotorSpec(no_load_viscous_share=1.5)
     with pytest.raises(MotorSpecError, match="stall_torque_nm"):
         MotorSpec(stall_torque_nm=float("nan"))

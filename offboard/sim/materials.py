@@ -97,8 +97,8 @@ class SimParameters:
     """Every uncertain constant of the simulation, overridable as a whole (calibration).
 
     The motor fields are ``MotorSpec``'s (datasheet points at the rated voltage, plus the idle
-    current, the viscous share of the gear friction and the reflected inertia); the winding
-    resistance, torque and back-EMF constants and the Coulomb friction follow from them.
+    current, the viscous share of the no-load friction and the reflected inertia); the winding
+    resistance, torque and back-EMF constants and the Coulomb and viscous friction follow from them.
     ``ground_friction_scale`` multiplies every terrain's friction (1 = the terrain file's value).
     """
 
@@ -108,7 +108,7 @@ class SimParameters:
     no_load_speed_rad_s: float = XL320.no_load_speed_rad_s
     no_load_current_a: float = XL320.no_load_current_a
     idle_current_a: float = XL320.idle_current_a
-    viscous_friction_nm_s: float = XL320.viscous_friction_nm_s
+    no_load_viscous_share: float = XL320.no_load_viscous_share
     gear_ratio: float = XL320.gear_ratio
     output_inertia_kg_m2: float = XL320.output_inertia_kg_m2
     supply_voltage_v: float = SUPPLY_VOLTAGE_V
