@@ -53,6 +53,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--max-torque-fraction", type=_fraction, default=None, metavar="F",
                    help="trials with a servo above its continuous rating (1/5 of stall torque) for more than this "
                         "share of the walk count as infeasible (0..1; default: no limit)")
+    p.add_argument("--robust-top", type=non_negative_int, default=None, metavar="K",
+                   help="robust selection: re-evaluate the K best trials as jittered copies and return the best "
+                        "mean (default 3; 0: return the best trial observed)")
+    p.add_argument("--robust-copies", type=non_negative_int, default=None, metavar="J",
+                   help="jittered copies per candidate (print tolerance: wheg lengths +/- 0.3 mm, thickness "
+                        "+/- 0.1 mm; other ground per copy on rough) (default 4)")
     p.add_argument("--evaluator", default=None, metavar="MODULE:FUNCTION",
                    help="trial function (default offboard.sim.trial:evaluate); e.g. "
                         "offboard.opt.synthetic:hartmann_trial for a fast dry run")
@@ -90,7 +96,8 @@ def run_optimize(args: argparse.Namespace) -> int:
 
     given = {"terrain": args.terrain, "objective": args.objective, "method": args.method, "trials": args.trials,
              "seed": args.seed, "duration_s": args.duration, "power_model": args.power_model,
-             "evaluator": args.evaluator, "max_torque_fraction": args.max_torque_fraction}
+             "evaluator": args.evaluator, "max_torque_fraction": args.max_torque_fraction,
+             "robust_top_k": args.robust_top, "robust_copies": args.robust_copies}
     try:
         if args.resume:
             out = _out_dir(args, "", "", "", 0)
@@ -129,6 +136,9 @@ def _print_summary(result) -> None:
     if result.best is not None:
         best = result.best
         line = f"best: trial {best.index}, {objective.describe(best.objective)}"
+        pick = result.robust.pick if result.robust is not None else None
+        if pick is not None and pick.mean is not None:
+            line += f", robust mean {pick.mean:.4g} (std {pick.std:.2g}, min {pick.minimum:.4g})"
         nominal = result.nominal_metrics
         if not objective.is_multi and nominal and isinstance(nominal.get(objective.metrics[0]), (int, float)):
             value = nominal[objective.metrics[0]]

@@ -51,6 +51,27 @@ def metric_rows(best: Mapping[str, Any], nominal: Mapping[str, Any] | None) -> l
     return rows
 
 
+def robust_lines(robust: Any, objective: Any) -> list[str]:
+    """The robust selection: each candidate's observed score beside its mean, std and min over its
+    jittered copies; the pick first."""
+    s = robust.settings
+    unit = objective.units[0]
+    seeds = sorted({seed for c in robust.candidates for seed in c.seeds})
+    lines = ["## Robust selection", "",
+             f"The {len(robust.candidates)} best trials by observed {objective.labels[0]} were each re-evaluated as "
+             f"{s.copies} copies jittered by print tolerance (wheg lengths +/- {s.length_tol_mm:g} mm, thickness "
+             f"+/- {s.thickness_tol_mm:g} mm, uniform; the gait exact), on terrain seed(s) "
+             f"{', '.join(str(x) for x in seeds)}. `best.json` is the candidate with the highest mean (a candidate "
+             "with a failed or infeasible copy ranks last); its table above gives its observed trial.", "",
+             f"| trial | observed ({unit}) | robust mean | std | min | failed copies | picked |",
+             "|---|---|---|---|---|---|---|"]
+    for rank, c in enumerate(robust.candidates):
+        lines.append(f"| {c.record.index} | {_fmt(c.nominal)} | {_fmt(c.mean)} | {_fmt(c.std)} | {_fmt(c.minimum)} "
+                     f"| {c.failed} | {'yes' if rank == 0 else ''} |")
+    lines.append("")
+    return lines
+
+
 def _best_so_far(records: Sequence[TrialRecord], multi: bool, ref: Sequence[float]) -> tuple[list[int], list[float]]:
     xs, ys, best, points = [], [], None, []
     for r in sorted(records, key=lambda r: r.index):
@@ -138,7 +159,7 @@ def plot_pareto(path: Path, records: Sequence[TrialRecord], front: Sequence[Tria
 
 def write_report(out: Path, config: Any, records: Sequence[TrialRecord], best: TrialRecord | None,
                  nominal: Mapping[str, Any] | None, engine: Any, executor: str,
-                 notes: Sequence[str] = ()) -> dict[str, Path]:
+                 notes: Sequence[str] = (), robust: Any = None) -> dict[str, Path]:
     objective = config.objective_spec
     outputs = {"convergence": plot_convergence(out / "convergence.png", records, config, nominal)}
     front = front_records(records) if objective.is_multi else []
@@ -166,7 +187,8 @@ def write_report(out: Path, config: Any, records: Sequence[TrialRecord], best: T
         if failed and failed[0].error:
             lines += [f"First error (trial {failed[0].index}): `{failed[0].error}`", ""]
     else:
-        title = "Best design" if not objective.is_multi else "Knee of the front (best.json)"
+        title = "Knee of the front (best.json)" if objective.is_multi else (
+            "Robust best design (best.json)" if robust is not None else "Best design")
         lines += [f"## {title} against the nominal MiniRHex", "",
                   f"Trial {best.index}, same terrain ({config.terrain}), seed {config.seed} and "
                   f"{config.duration_s:g} s trial.", ""]
@@ -175,6 +197,8 @@ def write_report(out: Path, config: Any, records: Sequence[TrialRecord], best: T
         lines += ["| metric | nominal | best | best / nominal |", "|---|---|---|---|"]
         lines += [f"| {m} | {n} | {b} | {r} |" for m, n, b, r in metric_rows(best.metrics or {}, nominal)]
         lines.append("")
+        if robust is not None:
+            lines += robust_lines(robust, objective)
         lines += ["## Parameters", "", "| parameter | unit | nominal | best | bounds |", "|---|---|---|---|---|"]
         nominal_values = nominal_design().vector()
         best_section = {**best.design.get("gait", {}), **best.design.get("morphology", {})}

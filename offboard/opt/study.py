@@ -3,7 +3,9 @@
 The folder holds ``run.json`` (the settings that define the run), ``trials.jsonl`` (the log), and
 after the trials: ``best.json`` (a valid design file, with terrain, objective and the simulated
 metrics in ``meta``), ``nominal.json`` (the nominal robot's metrics on the same terrain and seed),
-``summary.json``, ``report.md``, ``convergence.png``, for ``pareto`` also ``pareto.png`` and
+``summary.json``, ``report.md``, ``convergence.png``, ``robust.json`` (the robust selection,
+``robust``: for one objective ``best.json`` is the top candidate by its mean over jittered copies,
+not the best trial observed), for ``pareto`` also ``pareto.png`` and
 ``pareto/`` (the front's designs), the best design's MJCF scene in ``scene/`` and its printable
 whegs in ``whegs/``.
 
@@ -31,6 +33,16 @@ from .executors import ExecutorHandle, open_executor
 from .methods import check_method, make_proposer
 from .objectives import Objective, get_objective
 from .progress import Progress
+from .robust import (
+    ROBUST_FILE,
+    RobustResult,
+    RobustSettings,
+    is_seeded_terrain,
+    result_from_dict,
+    result_to_dict,
+    robust_select,
+    top_candidates,
+)
 from .runlog import RunLog, TrialRecord, json_safe
 from .selection import best_record, front_records
 from .worker import run_trial
@@ -57,6 +69,9 @@ class StudyConfig:
     n_init: int | None = None
     #: Trials with a servo above its continuous rating for more than this share of the walk are infeasible.
     max_torque_fraction: float | None = None
+    #: Robust selection (``robust``): candidates re-evaluated, jittered copies of each (0: off).
+    robust_top_k: int = RobustSettings.top_k
+    robust_copies: int = RobustSettings.copies
 
     def __post_init__(self) -> None:
         try:
@@ -69,6 +84,14 @@ class StudyConfig:
             raise StudyError(f"seed must be a whole number >= 0 (got {self.seed!r})")
         if not (isinstance(self.duration_s, (int, float)) and self.duration_s > 0):
             raise StudyError(f"duration_s must be > 0 (got {self.duration_s!r})")
+        try:
+            RobustSettings(top_k=self.robust_top_k, copies=self.robust_copies)
+        except ValueError as exc:
+            raise StudyError(str(exc)) from None
+
+    @property
+    def robust_settings(self) -> RobustSettings:
+        return RobustSettings(top_k=self.robust_top_k, copies=self.robust_copies)
 
     @property
     def objective_spec(self) -> Objective:
@@ -102,6 +125,7 @@ class StudyResult:
     best: TrialRecord | None = None
     nominal_metrics: Mapping[str, Any] | None = None
     executor: str = ""
+    robust: RobustResult | None = None
 
 
 def load_evaluator(spec: str) -> Callable[..., Mapping[str, Any]]:
@@ -174,7 +198,7 @@ def resume_config(out_dir: str | Path, **overrides: Any) -> StudyConfig:
         raise ResumeError(str(exc)) from exc
 
 
-def design_of(record: TrialRecord, config: StudyConfig, role: str) -> Design:
+def design_of(record: TrialRecord, config: StudyConfig, role: str, robust: RobustResult | None = None) -> Design:
     design = design_from_dict(record.design, require_morphology=True)
     objective = config.objective_spec
     meta = {
@@ -192,6 +216,11 @@ def design_of(record: TrialRecord, config: StudyConfig, role: str) -> Design:
         "evaluator": config.evaluator,
         "predicted": json_safe(record.metrics),
     }
+    candidate = robust.of_trial(record.index) if robust is not None else None
+    if candidate is not None:
+        meta["robust"] = {"mean": candidate.mean, "std": candidate.std, "min": candidate.minimum,
+                          "copies": len(candidate.values), "failed_copies": candidate.failed,
+                          "seeds": list(candidate.seeds), **robust.settings.to_dict()}
     return Design(design.gait, design.morphology, meta)
 
 
@@ -260,21 +289,61 @@ def run_study(config: StudyConfig, out_dir: str | Path, *, resume: bool = False,
         nominal = evaluate_nominal(out, config, handle, evaluator)
         description = handle.description
         records = tuple(log.records)
-    outputs, best = write_outputs(out, config, records, nominal, engine, description, export=export)
-    return StudyResult(out, config, records, engine, outputs, best, nominal, description)
+        robust = robust_phase(out, config, records, handle, evaluator)
+    outputs, best = write_outputs(out, config, records, nominal, engine, description, export=export, robust=robust)
+    return StudyResult(out, config, records, engine, outputs, best, nominal, description, robust)
+
+
+def robust_key(config: StudyConfig, records: Sequence[TrialRecord]) -> dict[str, Any]:
+    """What a stored robust selection depends on: the settings, the trial settings, the candidates."""
+    return {**nominal_settings(config), "objective": config.objective,
+            "max_torque_fraction": config.max_torque_fraction, "robust": config.robust_settings.to_dict(),
+            "candidates": [r.index for r in top_candidates(records, config.objective_spec, config.robust_top_k)]}
+
+
+def load_robust(out: Path, config: StudyConfig, records: Sequence[TrialRecord]) -> RobustResult | None:
+    """The robust selection kept in ``robust.json`` if it was made for these settings and trials."""
+    if config.objective_spec.is_multi or not config.robust_settings.enabled:
+        return None
+    try:
+        stored = json_limits.loads((out / ROBUST_FILE).read_text())
+    except (OSError, ValueError):
+        return None
+    if not isinstance(stored, dict) or stored.get("settings") != json_safe(robust_key(config, records)):
+        return None
+    return result_from_dict(stored, records, config.robust_settings)
+
+
+def robust_phase(out: Path, config: StudyConfig, records: Sequence[TrialRecord], handle: ExecutorHandle,
+                 evaluator: Callable[..., Mapping[str, Any]]) -> RobustResult | None:
+    """Re-evaluate the top candidates' jittered copies (or reuse ``robust.json``); None for a front
+    or with robust selection off."""
+    if config.objective_spec.is_multi or not config.robust_settings.enabled:
+        return None
+    if not any(r.ok for r in records):
+        return None
+    cached = load_robust(out, config, records)
+    if cached is not None:
+        return cached
+    result = robust_select(records, config.objective_spec, config.robust_settings, evaluator=evaluator,
+                           trial_kwargs=config.trial_kwargs(),
+                           seeded=is_seeded_terrain(config.evaluator, config.terrain), handle=handle)
+    write_json_atomic(out / ROBUST_FILE, json_safe(result_to_dict(result, robust_key(config, records))))
+    return result
 
 
 def write_outputs(out: Path, config: StudyConfig, records: Sequence[TrialRecord],
                   nominal: Mapping[str, Any] | None, engine: EngineResult | None, executor: str = "",
-                  export: bool = True) -> tuple[dict[str, Path], TrialRecord | None]:
+                  export: bool = True, robust: RobustResult | None = None) -> tuple[dict[str, Path], TrialRecord | None]:
     from .report import write_report
 
     objective = config.objective_spec
     outputs: dict[str, Path] = {"trials": out / LOG_FILE}
-    best = best_record(records, objective)
+    best = chosen_record(records, objective, robust)
     notes: list[str] = []
     if best is not None:
-        best_design = design_of(best, config, "best design" if not objective.is_multi else "knee of the front")
+        role = "knee of the front" if objective.is_multi else ("robust best design" if robust else "best design")
+        best_design = design_of(best, config, role, robust)
         path = out / "best.json"
         atomic_write(path, (best_design.to_json() + "\n").encode())
         outputs["best"] = path
@@ -289,12 +358,15 @@ def write_outputs(out: Path, config: StudyConfig, records: Sequence[TrialRecord]
             outputs["pareto_designs"] = front_dir
         if export:
             outputs.update(_export_best(out, best_design, config, notes))
+    observed = best_record(records, objective)
     summary = {
         "config": config.to_dict(),
         "trials": len(records),
         "failed": sum(1 for r in records if not r.ok),
         "fell": sum(1 for r in records if r.fell),
         "best": best.to_dict() if best is not None else None,
+        "best_observed_trial": observed.index if observed is not None else None,
+        "robust": result_to_dict(robust, robust_key(config, records)) if robust is not None else None,
         "nominal_metrics": nominal,
         "wall_s_this_session": engine.wall_s if engine is not None else None,
         "trial_cpu_s_total": sum(r.cpu_s for r in records),
@@ -304,8 +376,16 @@ def write_outputs(out: Path, config: StudyConfig, records: Sequence[TrialRecord]
     }
     write_json_atomic(out / "summary.json", json_safe(summary))
     outputs["summary"] = out / "summary.json"
-    outputs.update(write_report(out, config, records, best, nominal, engine, executor, notes))
+    outputs.update(write_report(out, config, records, best, nominal, engine, executor, notes, robust))
     return outputs, best
+
+
+def chosen_record(records: Sequence[TrialRecord], objective: Objective,
+                  robust: RobustResult | None) -> TrialRecord | None:
+    """The trial a run returns: the robust pick where there is one, else the best observed (the knee)."""
+    if robust is not None and robust.pick is not None:
+        return robust.pick.record
+    return best_record(records, objective)
 
 
 def _export_best(out: Path, design: Design, config: StudyConfig, notes: list[str]) -> dict[str, Path]:

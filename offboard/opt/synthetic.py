@@ -115,3 +115,27 @@ def failing_trial(design: Design, terrain: str = "flat", duration_s: float = 10.
                   power_model: str = "electrical") -> dict[str, Any]:
     """Always raises: a simulator that cannot run at all."""
     raise RuntimeError("synthetic failure: this evaluator never succeeds")
+
+
+#: ``spiked_trial``: a broad optimum (height 1.0) and, elsewhere, a spike 0.03 mm wide in the
+#: printed dimensions that print tolerance never reproduces (``offboard.opt.robust``'s test).
+SPIKE_BROAD_U = (0.5, 0.5, 0.4, 0.5, 0.2, 0.2, 0.5)
+SPIKE_U = (0.5, 0.5, 0.4, 0.5, 0.35, 0.3, 0.3)
+SPIKE_HEIGHT = 0.6
+SPIKE_WIDTH_MM = 0.03
+
+
+def spiked_trial(design: Design, terrain: str = "flat", duration_s: float = 10.0, seed: int = 0,
+                 power_model: str = "electrical") -> dict[str, Any]:
+    """As ``hartmann_trial`` but ``efficiency_m_per_j`` is a broad bump at ``SPIKE_BROAD_U`` plus a
+    narrow spike at ``SPIKE_U``: the spike's observed value (about 1.4) beats the broad optimum
+    (1.0), its value 0.3 mm away does not (about 0.8)."""
+    from .space import BACK, FRONT, THICKNESS, unit_to_values
+
+    metrics = _metrics(design, terrain, duration_s, seed)
+    u = design_to_unit(design)
+    values, spike = design.vector(), unit_to_values(SPIKE_U)
+    d2 = sum((values[i] - spike[i]) ** 2 for i in (FRONT, BACK, THICKNESS))
+    broad = math.exp(-4.0 * sum((a - b) ** 2 for a, b in zip(u, SPIKE_BROAD_U)))
+    metrics["efficiency_m_per_j"] = broad + SPIKE_HEIGHT * math.exp(-d2 / (2 * SPIKE_WIDTH_MM ** 2))
+    return metrics
