@@ -21,6 +21,7 @@ exception, or an accepted value that breaks the parser's promise, such as a desi
 non-finite number). For the integrity-checked targets (``frames``, ``envelope``, ``xl320``) an
 accepted case is corrupted content through the CRC or HMAC, and must not happen; for the others
 it is a mutation that happens to be valid (``"period_s": 2.0`` -> ``2.5``), checked again.
+*Unchanged* counts mutations that gave a valid seed back (they are in no other column).
 
     python benchmarks/bench_fuzz.py                 # 10^6 cases per target (about an hour in all)
     python benchmarks/bench_fuzz.py --cases 20000 --target design --seed 3
@@ -68,7 +69,7 @@ class Counts:
 
     def row(self) -> str:
         return (f"| {self.target} | {self.cases} | {self.accepted} | {self.intact} | {self.refused} | "
-                f"{self.crashes} | {self.seconds:.1f} |")
+                f"{self.crashes} | {self.unchanged} | {self.seconds:.1f} |")
 
 
 class Broken(Exception):
@@ -326,15 +327,17 @@ def config_target() -> Target:
             raise Broken(f"accepted a non-finite setting: {numbers}")
         return config
 
+    lines = text.split(b"\n")
+    settings = [i for i, line in enumerate(lines) if b"=" in line and not line.lstrip().startswith(b"#")]
+
     def structural(rng: random.Random) -> bytes:
-        lines = text.split(b"\n")
-        i = rng.randrange(len(lines))
-        if b"=" in lines[i] and not lines[i].startswith(b"#"):
-            key = lines[i].split(b"=", 1)[0]
-            lines[i] = key + b"= " + rng.choice((b"9" * rng.randint(20, 400), b"nan", b"inf", b"-inf", b"1e999",
-                                                b"[" * rng.randint(30, 3000), b'"' + b"x" * 5000 + b'"',
-                                                b"true", b"{ a = 1 }", b"-1", b"0", b"1e-320"))
-        return b"\n".join(lines)
+        out = list(lines)
+        for i in rng.sample(settings, rng.randint(1, 3)):
+            key = out[i].split(b"=", 1)[0]
+            out[i] = key + b"= " + rng.choice((b"9" * rng.randint(20, 400), b"nan", b"inf", b"-inf", b"1e999",
+                                              b"[" * rng.randint(30, 3000), b'"' + b"x" * 5000 + b'"',
+                                              b"true", b"{ a = 1 }", b"-1", b"0", b"1e-320"))
+        return b"\n".join(out)
 
     return Target("config", seeds, run, (ConfigError,), structural=structural)
 
@@ -461,8 +464,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--target", choices=sorted(TARGETS), action="append", help="only these (repeatable)")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
-    print("| target | cases | accepted | intact | refused | crashes | seconds |")
-    print("|---|---|---|---|---|---|---|")
+    print("| target | cases | accepted | intact | refused | crashes | unchanged | seconds |")
+    print("|---|---|---|---|---|---|---|---|")
     bad = False
     for name in args.target or list(TARGETS):
         counts = fuzz(name, args.cases, args.seed)
