@@ -109,3 +109,11 @@ def test_robust_selection_off_returns_the_best_observed(tmp_path):
 def test_bad_robust_settings_are_refused_by_name():
     with pytest.raises(StudyError, match="robust copies"):
         StudyConfig(robust_copies=-1)
+
+
+def test_bo_fits_a_noise_term_and_logs_it_with_each_model_suggestion(tmp_path):
+    config = StudyConfig(method="bo", trials=8, n_init=5, evaluator=SPIKED, robust_top_k=0)
+    result = run_study(config, tmp_path / "run", workers=1, executor_kind="inline", show_progress=False,
+                       export=False)
+    model = [r for r in result.records if r.proposal.get("kind") == "model"]
+    assert model and all(len(r.proposal["noise"]) == 1 and r.proposal["noise"][0] > 0 for r in model)

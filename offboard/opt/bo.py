@@ -4,7 +4,12 @@
 - Initial design: the first ``n_init`` slots take the feasible Sobol points (Ax's rule,
   ``max(5, min(2 d, N / 5))``: 14 for 7 parameters and 100 trials, 5 for 20 trials).
 - Model: ``SingleTaskGP`` on the unit-cube points (outcomes standardised by the model's default
-  ``Standardize``; two outputs for ``pareto``). Failed trials enter at the worst value observed.
+  ``Standardize``; two outputs for ``pareto``) with a learned homoskedastic noise (no
+  ``train_Yvar``: BoTorch's ``GaussianLikelihood`` with its LogNormal prior, fitted with the
+  kernel): a 10 s trial is deterministic for a seed but its score is a rough function of the
+  design (contact events), and the noise term absorbs that instead of interpolating every spike.
+  Each model suggestion logs the fitted noise (``proposal.noise``, standardised scale). The design
+  a run returns is then chosen by re-evaluation (``robust``), not by the GP. Failed trials enter at the worst value observed.
   The model sees outcomes with their low tail clipped (``objectives.clip_low_tail``: falls keep
   their rank, not their scale). Hyperparameters are refitted (``fit_gpytorch_mll``) after
   ``max(refit_every, n / 5)`` new observations and reused in between: a fit is the dearest step
@@ -245,7 +250,7 @@ class BoProposer:
         points = [repair(tuple(float(v) for v in row)) for row in candidates]
         info = {"method": self.method, "kind": "model", "acquisition": name, "q": q,
                 "pending": 0 if X_pending is None else int(X_pending.shape[0]), "train": int(X.shape[0]),
-                "refit": refit}
+                "refit": refit, "noise": learned_noise(model)}
         if self.trust_region is not None:
             info["trust_region"] = {"length": self.trust_region.length, "restarts": self.trust_region.restarts}
         return points, info
@@ -312,6 +317,12 @@ class BoProposer:
         if not bool(self._feasible_mask(U).all()):  # pragma: no cover - from_box makes this unreachable
             raise AssertionError("the acquisition optimiser left the feasible set")
         return U
+
+
+def learned_noise(model: SingleTaskGP) -> list[float]:
+    """The likelihood's fitted noise variance per outcome, on the model's standardised scale (1 =
+    all of the outcomes' variance): how much of the scores the GP reads as noise, not signal."""
+    return [float(v) for v in model.likelihood.noise.detach().reshape(-1)]
 
 
 class _OnFeasibleBox(AcquisitionFunction):
