@@ -1,9 +1,13 @@
 """A campaign's settings, its ``campaign.json``, and the check that a resume agrees with them.
 
-One ``CampaignConfig`` gives every study its ``StudyConfig`` (same method, seed, trial length,
-power model and evaluator; one objective and one terrain each) and the cross-evaluation its seeds.
-The settings that define the campaign (``IDENTITY``) must agree on resume; the trial budget may
-grow (studies then continue) and ``cross_seeds`` may change (finished cells are reused).
+One ``CampaignConfig`` gives every study its ``StudyConfig`` (same method, trial length, power
+model, evaluator and robust selection; one objective, one terrain and one optimiser seed each) and
+the cross-evaluation its seeds. With ``seeds`` N > 1 every objective and terrain is optimised N
+times, with seeds ``seed .. seed + N - 1`` (optimiser and terrain), in
+``studies/OBJECTIVE-TERRAIN/seed-K/``; with one seed the folder is ``studies/OBJECTIVE-TERRAIN/``.
+The settings that define the campaign (``IDENTITY``) must agree on resume; the trial budget and the
+number of seeds may grow (studies then continue or start) and ``cross_seeds`` may change
+(finished cells are reused).
 """
 
 from __future__ import annotations
@@ -39,11 +43,22 @@ class StudySpec:
     objective: str
     terrain: str
     config: StudyConfig
+    #: Whether the campaign has several optimiser seeds (the folder then names the seed).
+    seeded_folder: bool = False
+
+    @property
+    def group(self) -> str:
+        """The objective and terrain: ``efficiency-flat``."""
+        return f"{self.objective}-{self.terrain}"
+
+    @property
+    def seed(self) -> int:
+        return self.config.seed
 
     @property
     def name(self) -> str:
-        """Folder name under ``studies/``: ``efficiency-flat``."""
-        return f"{self.objective}-{self.terrain}"
+        """Folder under ``studies/``: ``efficiency-flat`` (one seed) or ``efficiency-flat/seed-1``."""
+        return f"{self.group}/seed-{self.seed}" if self.seeded_folder else self.group
 
     @property
     def design_name(self) -> str:
@@ -64,6 +79,11 @@ class CampaignConfig:
     #: Seeds per cross-evaluation cell on a terrain whose ground depends on the seed (``rough``):
     #: the optimisation's own seed and the next ``cross_seeds - 1``. Other terrains get one.
     cross_seeds: int = DEFAULT_CROSS_SEEDS
+    #: Optimiser seeds per objective and terrain (``seed``, ``seed + 1``, ...).
+    seeds: int = 1
+    #: Robust selection of every study (``offboard.opt.robust``): candidates and jittered copies each.
+    robust_top_k: int = StudyConfig.robust_top_k
+    robust_copies: int = StudyConfig.robust_copies
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "terrains", tuple(self.terrains))
@@ -82,20 +102,28 @@ class CampaignConfig:
                                         f"{', '.join(OBJECTIVES)} (the paper's EOP and SOP)")
         if isinstance(self.cross_seeds, bool) or not isinstance(self.cross_seeds, int) or self.cross_seeds < 1:
             raise CampaignSettingsError(f"cross_seeds must be a whole number >= 1 (got {self.cross_seeds!r})")
+        if isinstance(self.seeds, bool) or not isinstance(self.seeds, int) or self.seeds < 1:
+            raise CampaignSettingsError(f"seeds must be a whole number >= 1 (got {self.seeds!r})")
         try:
             self.studies()  # every study's own checks: method, budget, seed, duration
         except OptimiseError as exc:
             raise CampaignSettingsError(str(exc)) from exc
 
-    def study_config(self, objective: str, terrain: str) -> StudyConfig:
+    def study_config(self, objective: str, terrain: str, seed: int | None = None) -> StudyConfig:
         return StudyConfig(terrain=terrain, objective=objective, method=self.method, trials=self.trials,
-                           seed=self.seed, duration_s=self.duration_s, power_model=self.power_model,
-                           evaluator=self.evaluator)
+                           seed=self.seed if seed is None else seed, duration_s=self.duration_s,
+                           power_model=self.power_model, evaluator=self.evaluator,
+                           robust_top_k=self.robust_top_k, robust_copies=self.robust_copies)
+
+    @property
+    def study_seeds(self) -> tuple[int, ...]:
+        return tuple(self.seed + k for k in range(self.seeds))
 
     def studies(self) -> list[StudySpec]:
-        """All optimisations, the efficiency ones first (their designs are cross-evaluated)."""
-        return [StudySpec(o, t, self.study_config(o, t)) for o in OBJECTIVES if o in self.objectives
-                for t in self.terrains]
+        """All optimisations, seed by seed (a campaign cut short has whole seeds), the efficiency ones
+        first within a seed (their designs are cross-evaluated)."""
+        return [StudySpec(o, t, self.study_config(o, t, s), self.seeds > 1) for s in self.study_seeds
+                for o in OBJECTIVES if o in self.objectives for t in self.terrains]
 
     @property
     def crosseval_objective(self) -> str:
@@ -164,6 +192,11 @@ def resume_settings(out_dir: str | Path, **given: Any) -> CampaignConfig:
                for k, v in given.items() if k in IDENTITY and getattr(saved, k) != v]
     if "trials" in given and given["trials"] < saved.trials:
         clashes.append(f"trials: the campaign has {saved.trials}, asked {given['trials']} (a budget cannot shrink)")
+    if "seeds" in given and given["seeds"] < saved.seeds:
+        clashes.append(f"seeds: the campaign has {saved.seeds}, asked {given['seeds']} (seeds cannot be dropped)")
+    if "seeds" in given and (given["seeds"] > 1) != (saved.seeds > 1):
+        clashes.append(f"seeds: the campaign has {saved.seeds} (its studies' folders "
+                       f"{'name' if saved.seeds > 1 else 'do not name'} the seed), asked {given['seeds']}")
     if clashes:
         raise CampaignResumeError(f"{out}: cannot resume with other settings ({'; '.join(clashes)})")
     try:
@@ -185,6 +218,8 @@ def prepare(out_dir: Path, config: CampaignConfig, resume: bool) -> None:
             raise CampaignResumeError(f"{out_dir}: cannot resume with other settings ({', '.join(clashes)})")
         if config.trials < saved.trials:
             raise CampaignResumeError(f"{out_dir}: the budget cannot shrink ({saved.trials} -> {config.trials})")
+        if config.seeds < saved.seeds or (config.seeds > 1) != (saved.seeds > 1):
+            raise CampaignResumeError(f"{out_dir}: cannot go from {saved.seeds} to {config.seeds} seed(s)")
     elif (out_dir / CAMPAIGN_FILE).exists():
         raise CampaignResumeError(f"{out_dir} already holds a campaign; pass --resume to continue it, "
                                   "or choose another --out")

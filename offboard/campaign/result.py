@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from offboard.opt.robust import RobustResult
 from offboard.opt.runlog import TrialRecord
 
 from .config import CampaignConfig, StudySpec
@@ -29,6 +30,7 @@ class StudyOutcome:
     state: str              # what the study was when this session found it: new, partial or finished
     new_trials: int
     wall_s: float | None    # wall time of the session that last ran trials of it
+    robust: RobustResult | None = None   # the robust selection that chose ``best``
 
 
 @dataclass(frozen=True)
@@ -42,6 +44,11 @@ class CampaignResult:
     outputs: dict[str, Path] = field(default_factory=dict)
     new_cells: int = 0
     wall_s: float = 0.0
+    #: Per optimiser seed: its paper rows and its cross-evaluation matrix (``rows`` and ``matrix``
+    #: are their medians when there are several seeds, else the one seed's).
+    seed_rows: Mapping[int, tuple[PaperRow, ...]] = field(default_factory=dict)
+    seed_matrices: Mapping[int, CrossMatrix] = field(default_factory=dict)
+    crosseval_wall_s: float = 0.0
 
     @property
     def missing(self) -> list[str]:
@@ -66,4 +73,10 @@ def command_line(config: CampaignConfig) -> str:
         parts += ["--evaluator", config.evaluator]
     if config.cross_seeds != defaults.cross_seeds:
         parts += ["--cross-seeds", str(config.cross_seeds)]
+    if config.seeds != defaults.seeds:
+        parts += ["--seeds", str(config.seeds)]
+    if config.robust_top_k != defaults.robust_top_k:
+        parts += ["--robust-top", str(config.robust_top_k)]
+    if config.robust_copies != defaults.robust_copies:
+        parts += ["--robust-copies", str(config.robust_copies)]
     return " ".join(parts)

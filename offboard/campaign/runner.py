@@ -4,19 +4,29 @@ The folder::
 
     campaign.json              the settings (resume checks them)
     sessions.jsonl             one line when a session starts and one when it ends (``sessions``)
-    studies/OBJECTIVE-TERRAIN/ one ordinary optimisation each (``offboard.opt.study.run_study``)
+    studies/OBJECTIVE-TERRAIN/ one ordinary optimisation each (``offboard.opt.study.run_study``),
+                               with --seeds N > 1 one per seed in .../seed-K/
     crosseval.jsonl            every finished cross-evaluation cell, appended and fsynced
-    summary.md, summary.csv    the paper's table; summary.md also the matrix, designs and studies
+    summary.md, summary.csv    the paper's table; summary.md also the matrix, designs and studies;
+                               with several seeds every figure is the median and min-max over seeds
+                               (summary_seeds.csv: every seed's row)
     crosseval.csv              the matrix, one row per design and terrain, every statistic
     crosseval_matrix.csv       the matrix, designs x terrains, of the compared metric
     crosseval.png              the heat map
-    designs/NAME.json          pushable design files (eop-TERRAIN, sop-TERRAIN)
+    designs/NAME.json          pushable design files (eop-TERRAIN, sop-TERRAIN: each study's robust
+                               pick; with several seeds NAME-seedK.json each, NAME.json the best
+                               robust mean over seeds)
     whegs/NAME/                their printable whegs (six STL, a 3MF plate)
     campaign_summary.json      all of the above for programs
 
 On resume a finished study (every trial slot logged, its outputs written with these settings) is
 left untouched, a partial one is resumed by ``run_study``, and finished cells are reused; so a
 campaign killed with SIGKILL loses only what was running.
+
+Every study returns its robust pick (``offboard.opt.robust``), and that is what the paper's table
+shows (as observed, beside its robust mean) and what is cross-evaluated. With several seeds the
+cross-evaluation runs each seed's picks (one matrix per seed, the nominal's cells shared) and the
+reported matrix is the median over seeds (``seeds.median_matrix``).
 """
 
 from __future__ import annotations
@@ -29,13 +39,14 @@ from typing import IO, Any
 
 from offboard.opt.executors import open_executor
 from offboard.opt.runlog import json_safe, read_log
-from offboard.opt.selection import best_record
 from offboard.opt.study import (
     LOG_FILE,
     RUN_FILE,
     check_terrain,
+    chosen_record,
     design_of,
     load_evaluator,
+    load_robust,
     nominal_settings,
     run_study,
 )
@@ -53,8 +64,9 @@ from .config import (
     prepare,
     seeded_terrains,
 )
-from .crosseval import METRIC_OF_OBJECTIVE, NOMINAL, CrossMatrix, build_matrix, plan_cells, run_cells
+from .crosseval import METRIC_OF_OBJECTIVE, NOMINAL, CellPlan, CrossMatrix, build_matrix, plan_cells, run_cells
 from .result import STATE_FINISHED, STATE_NEW, STATE_PARTIAL, CampaignResult, StudyOutcome, command_line
+from .seeds import median_matrix, median_rows, own_wins, write_seeds_csv
 from .sessions import log_session, session_totals
 from .tables import PaperRow, write_matrix_csvs, write_paper_csv
 
@@ -62,9 +74,9 @@ logger = logging.getLogger(__name__)
 
 
 def study_state(spec: StudySpec, folder: Path) -> tuple[str, StudyOutcome | None]:
-    """``new`` (nothing there), ``finished`` (every slot logged and the outputs written for exactly
-    these settings; its outcome, read from the folder, comes with it) or ``partial`` (anything
-    else: ``run_study`` resumes it)."""
+    """``new`` (nothing there), ``finished`` (every slot logged, the outputs and the robust selection
+    written for exactly these settings; its outcome, read from the folder, comes with it) or
+    ``partial`` (anything else: ``run_study`` resumes it)."""
     config = spec.config
     if not (folder / RUN_FILE).exists() and not (folder / LOG_FILE).exists():
         return STATE_NEW, None
@@ -80,8 +92,13 @@ def study_state(spec: StudySpec, folder: Path) -> tuple[str, StudyOutcome | None
         return STATE_PARTIAL, None
     if not isinstance(nominal, dict) or nominal.get("settings") != nominal_settings(config):
         return STATE_PARTIAL, None
-    return STATE_FINISHED, StudyOutcome(spec, folder, records, best_record(records, config.objective_spec),
-                                        nominal.get("metrics"), STATE_FINISHED, 0, summary.get("wall_s_this_session"))
+    objective = config.objective_spec
+    robust = load_robust(folder, config, records)
+    if robust is None and config.robust_settings.enabled and not objective.is_multi and any(r.ok for r in records):
+        return STATE_PARTIAL, None
+    return STATE_FINISHED, StudyOutcome(spec, folder, records, chosen_record(records, objective, robust),
+                                        nominal.get("metrics"), STATE_FINISHED, 0, summary.get("wall_s_this_session"),
+                                        robust)
 
 
 def run_campaign(config: CampaignConfig, out_dir: str | Path, *, resume: bool = False, workers: int | None = None,
@@ -109,7 +126,8 @@ def run_campaign(config: CampaignConfig, out_dir: str | Path, *, resume: bool = 
         state, finished = study_state(spec, folder)
         if show_progress:
             what = {STATE_NEW: "starting", STATE_PARTIAL: "resuming", STATE_FINISHED: "finished earlier, kept"}[state]
-            logger.info("[%d/%d] %s on %s: %s (%s)", number, len(specs), spec.objective, spec.terrain, what, folder)
+            logger.info("[%d/%d] %s on %s, seed %d: %s (%s)", number, len(specs), spec.objective, spec.terrain,
+                        spec.seed, what, folder)
         if finished is not None:
             outcomes.append(finished)
             continue
@@ -118,44 +136,60 @@ def run_campaign(config: CampaignConfig, out_dir: str | Path, *, resume: bool = 
                            proposer_options=proposer_options)
         outcomes.append(StudyOutcome(spec, folder, result.records, result.best, result.nominal_metrics, state,
                                      result.engine.new_trials if result.engine else 0,
-                                     result.engine.wall_s if result.engine else None))
+                                     result.engine.wall_s if result.engine else None, result.robust))
 
     compared = config.crosseval_objective
-    by_name = {o.spec.design_name: o for o in outcomes}
-    designs: dict[str, Design] = {}
-    for o in outcomes:
-        if o.best is not None:
-            designs[o.spec.design_name] = design_of(o.best, o.spec.config, "best design")
-    cross = {o.spec.design_name: designs[o.spec.design_name] for o in outcomes
-             if o.spec.objective == compared and o.spec.design_name in designs}
-    cross[NOMINAL] = nominal_design()
-    own = {o.spec.terrain: o.spec.design_name for o in outcomes
-           if o.spec.objective == compared and o.spec.design_name in cross}
     seeds = {t: crosseval_seeds(config, t, seeded) for t in config.terrains}
-    plans = plan_cells(cross, config, seeds)
+    # One cross-evaluation per optimiser seed: that seed's robust picks and the nominal, on the same
+    # ground (the cells' seeds); the nominal's cells are shared (a cell is found by its parameters).
+    plans_of: dict[int, list[CellPlan]] = {}
+    names_of: dict[int, list[str]] = {}
+    own_of: dict[int, dict[str, str]] = {}
+    for seed in config.study_seeds:
+        cross: dict[str, Design] = {}
+        for o in outcomes:
+            if o.spec.seed == seed and o.spec.objective == compared and o.best is not None:
+                cross[o.spec.design_name] = design_of(o.best, o.spec.config, "robust best design", o.robust)
+        cross[NOMINAL] = nominal_design()
+        own_of[seed] = {o.spec.terrain: o.spec.design_name for o in outcomes
+                        if o.spec.seed == seed and o.spec.objective == compared and o.spec.design_name in cross}
+        names_of[seed] = list(cross)
+        plans_of[seed] = plan_cells(cross, config, seeds)
+    plans = [p for seed in config.study_seeds for p in plans_of[seed]]
     with CellLog(out / CELL_LOG) as log:
         if show_progress:
-            reused = sum(1 for p in plans if p.key in log.cells)
-            logger.info("cross-evaluation: %d designs x %d terrains, %d cells (%d finished earlier)",
-                        len(cross), len(config.terrains), len(plans), reused)
+            keys = {p.key for p in plans}
+            reused = sum(1 for k in keys if k in log.cells)
+            logger.info("cross-evaluation: %d seed(s) x %d designs x %d terrains, %d distinct cells (%d finished "
+                        "earlier)", config.seeds, len(names_of[config.seed]), len(config.terrains), len(keys), reused)
         new_cells = 0
+        cross_start = time.perf_counter()
         if any(p.key not in log.cells for p in plans):
             with open_executor(workers, scheduler, kind=executor_kind) as handle:
                 new_cells = run_cells(plans, evaluator, config, handle, log, quiet=not show_progress)
-        matrix = build_matrix(list(cross), own, config, seeds, plans, log, METRIC_OF_OBJECTIVE[compared])
+        cross_wall_s = time.perf_counter() - cross_start
+        metric = METRIC_OF_OBJECTIVE[compared]
+        matrices = {seed: build_matrix(names_of[seed], own_of[seed], config, seeds, plans_of[seed], log, metric)
+                    for seed in config.study_seeds}
+    matrix = matrices[config.seed] if config.seeds == 1 else median_matrix(list(matrices.values()))
 
-    rows = tuple(paper_rows(config, outcomes))
-    design_paths = write_designs(out, designs, matrix, by_name, export)
+    seed_rows = {seed: tuple(paper_rows(config, [o for o in outcomes if o.spec.seed == seed]))
+                 for seed in config.study_seeds}
+    rows = seed_rows[config.seed] if config.seeds == 1 else tuple(median_rows(list(seed_rows.values())))
+    design_paths = write_designs(out, config, outcomes, matrices, export)
     wall_s = time.perf_counter() - start
     log_session(out, {"event": "end", "unix": time.time(), "start_unix": start_unix, "wall_s": wall_s,
-                      "new_trials": sum(o.new_trials for o in outcomes), "new_cells": new_cells})
-    result = CampaignResult(out, config, tuple(outcomes), rows, matrix, design_paths, {}, new_cells, wall_s)
+                      "new_trials": sum(o.new_trials for o in outcomes), "new_cells": new_cells,
+                      "crosseval_wall_s": cross_wall_s})
+    result = CampaignResult(out, config, tuple(outcomes), rows, matrix, design_paths, {}, new_cells, wall_s,
+                            seed_rows, matrices, cross_wall_s)
     result.outputs.update(write_outputs(result, seeds))
     return result
 
 
 def paper_rows(config: CampaignConfig, outcomes: Sequence[StudyOutcome]) -> list[PaperRow]:
-    """Per terrain: the EOP's and SOP's best trials and the nominal (from the EOP's study, else the SOP's)."""
+    """Per terrain: the EOP's and SOP's returned (robust) designs as observed, their robust means, and
+    the nominal (from the EOP's study, else the SOP's); ``outcomes`` of one optimiser seed."""
     rows = []
     for terrain in config.terrains:
         of = {o.spec.objective: o for o in outcomes if o.spec.terrain == terrain}
@@ -167,28 +201,59 @@ def paper_rows(config: CampaignConfig, outcomes: Sequence[StudyOutcome]) -> list
             sop.best.metrics if sop is not None and sop.best is not None else None,
             nominal,
             eop.best.index if eop is not None and eop.best is not None else None,
-            sop.best.index if sop is not None and sop.best is not None else None))
+            sop.best.index if sop is not None and sop.best is not None else None,
+            _robust_of(eop), _robust_of(sop)))
     return rows
 
 
-def write_designs(out: Path, designs: Mapping[str, Design], matrix: CrossMatrix,
-                  by_name: Mapping[str, StudyOutcome], export: bool) -> dict[str, Path]:
-    """``designs/NAME.json`` (pushable; meta says terrain, objective, metrics, cross-evaluation) and
-    ``whegs/NAME/`` for every study's best design."""
+def _robust_of(outcome: StudyOutcome | None) -> Mapping[str, Any] | None:
+    if outcome is None or outcome.robust is None or outcome.robust.pick is None:
+        return None
+    pick = outcome.robust.pick
+    return {"mean": pick.mean, "std": pick.std, "min": pick.minimum, "nominal": pick.nominal,
+            "copies": len(pick.values), "failed": pick.failed}
+
+
+def robust_mean(outcome: StudyOutcome) -> float:
+    """The returned design's robust mean (its observed score without robust selection)."""
+    pick = outcome.robust.pick if outcome.robust is not None else None
+    if pick is not None and pick.mean is not None:
+        return pick.mean
+    return outcome.best.objective[0] if outcome.best is not None and outcome.best.objective else float("-inf")
+
+
+def write_designs(out: Path, config: CampaignConfig, outcomes: Sequence[StudyOutcome],
+                  matrices: Mapping[int, CrossMatrix], export: bool) -> dict[str, Path]:
+    """``designs/NAME.json`` (pushable; meta says terrain, objective, metrics, robust mean,
+    cross-evaluation) and ``whegs/NAME/``. With several seeds, ``NAME-seedK.json`` per seed and
+    ``NAME.json`` for the seed whose returned design has the highest robust mean (the one to print)."""
     folder = out / "designs"
     folder.mkdir(exist_ok=True)
     paths: dict[str, Path] = {}
-    for name, design in designs.items():
-        o = by_name[name]
+    chosen: dict[str, tuple[str, StudyOutcome]] = {}
+    for o in outcomes:
+        if o.best is None:
+            continue
+        name = o.spec.design_name if config.seeds == 1 else f"{o.spec.design_name}-seed{o.spec.seed}"
+        chosen[name] = (name, o)
+        if config.seeds > 1:
+            top = chosen.get(o.spec.design_name)
+            if top is None or robust_mean(o) > robust_mean(top[1]):
+                chosen[o.spec.design_name] = (o.spec.design_name, o)
+    for name, (_, o) in chosen.items():
         role = ROLE_OF_OBJECTIVE[o.spec.objective].upper()
+        design = design_of(o.best, o.spec.config, "robust best design", o.robust)
         meta: dict[str, Any] = {
-            "name": f"{role} {o.spec.terrain}: best {o.spec.objective} on {o.spec.terrain}",
+            "name": f"{role} {o.spec.terrain}: robust best {o.spec.objective} on {o.spec.terrain}, seed {o.spec.seed}",
             "source": "rhex-codesign campaign", "role": role, "study": f"{STUDIES_DIR}/{o.spec.name}",
-            "nominal_metrics": json_safe(o.nominal)}
-        if name in matrix.designs:
-            meta["crosseval"] = {t: {"seeds": list(matrix.cells[(name, t)].seeds),
-                                     **{k: v for k, v in matrix.cells[(name, t)].mean.items()},
-                                     "ratio_to_nominal": matrix.ratio(name, t)}
+            "optimiser_seed": o.spec.seed, "nominal_metrics": json_safe(o.nominal)}
+        if config.seeds > 1 and name == o.spec.design_name:
+            meta["chosen_from_seeds"] = "the seed whose design has the highest robust mean"
+        matrix = matrices.get(o.spec.seed)
+        if matrix is not None and o.spec.design_name in matrix.designs:
+            meta["crosseval"] = {t: {"seeds": list(matrix.cells[(o.spec.design_name, t)].seeds),
+                                     **dict(matrix.cells[(o.spec.design_name, t)].mean),
+                                     "ratio_to_nominal": matrix.ratio(o.spec.design_name, t)}
                                  for t in matrix.terrains}
         path = folder / f"{name}.json"
         atomic_write(path, (design.with_meta(**json_safe(meta)).to_json() + "\n").encode())
@@ -202,11 +267,13 @@ def write_designs(out: Path, designs: Mapping[str, Design], matrix: CrossMatrix,
 
 def write_outputs(result: CampaignResult, seeds: Mapping[str, Sequence[int]]) -> dict[str, Path]:
     from .heatmap import plot_heatmap
-    from .summary import write_summary_md
+    from .summary import seed_wall_times, write_summary_md
 
     out = result.out_dir
     outputs: dict[str, Path] = {}
     outputs["summary_csv"] = write_paper_csv(out / "summary.csv", result.rows)
+    if result.config.seeds > 1:
+        outputs["summary_seeds_csv"] = write_seeds_csv(out / "summary_seeds.csv", result.seed_rows)
     outputs["crosseval_csv"], outputs["crosseval_matrix"] = write_matrix_csvs(
         out / "crosseval.csv", out / "crosseval_matrix.csv", result.matrix)
     outputs["heatmap"] = plot_heatmap(out / "crosseval.png", result.matrix)
@@ -224,9 +291,19 @@ def write_outputs(result: CampaignResult, seeds: Mapping[str, Sequence[int]]) ->
                       "best": {t: list(result.matrix.best(t)) for t in result.matrix.terrains},
                       "specialised": result.matrix.specialised()},
         "designs": {k: str(v.relative_to(out)) for k, v in result.designs.items()},
+        "seeds": {"study_seeds": list(result.config.study_seeds),
+                  "paper_table": {str(seed): [r.csv_row() for r in rows] for seed, rows in result.seed_rows.items()},
+                  "figures": {r.terrain: {k: vars(v) for k, v in (getattr(r, "stats", None) or {}).items()}
+                              for r in result.rows},
+                  "crosseval_mean": {str(seed): {d: {t: m.value(d, t) for t in m.terrains} for d in m.designs}
+                                     for seed, m in result.seed_matrices.items()},
+                  "own_best": {t: list(v) for t, v in own_wins(list(result.seed_matrices.values())).items()},
+                  "studies_wall_s": {str(k): v for k, v in seed_wall_times(result).items()},
+                  "crosseval_wall_s": result.crosseval_wall_s},
         "studies": {s.spec.name: {"trials": len(s.records), "failed": sum(1 for r in s.records if not r.ok),
                                   "fell": sum(1 for r in s.records if r.fell),
                                   "best_trial": s.best.index if s.best else None,
+                                  "robust": _robust_of(s),
                                   "state_found": s.state, "new_trials": s.new_trials, "wall_s": s.wall_s,
                                   "trial_cpu_s": sum(r.cpu_s for r in s.records)}
                     for s in result.studies},

@@ -11,13 +11,45 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 from offboard.opt.progress import format_duration
+from offboard.opt.selection import best_record
 from shared.schema import load_design, nominal_design
 
 from .config import STUDIES_DIR
 from .heatmap import METRIC_LABELS
 from .result import CampaignResult, command_line
+from .seeds import own_wins, ratio_matrix_markdown, seeds_table_markdown
 from .sessions import SessionTotals
-from .tables import matrix_markdown, paper_table_markdown, parameters_markdown, specialisation_lines
+from .tables import fmt, matrix_markdown, paper_table_markdown, parameters_markdown, specialisation_lines
+
+
+def seed_wall_times(result: CampaignResult) -> dict[int, float | None]:
+    """Per optimiser seed: the wall time of its studies (None if one was not run in one session)."""
+    out: dict[int, float | None] = {}
+    for seed in result.config.study_seeds:
+        walls = [s.wall_s for s in result.studies if s.spec.seed == seed]
+        out[seed] = None if any(w is None for w in walls) else sum(walls)
+    return out
+
+
+def seeds_section(result: CampaignResult) -> list[str]:
+    """The campaign over its optimiser seeds: the paper's table and the ratio matrix as median
+    (min-max), how often each terrain's own design wins, and each seed's wall time."""
+    seeds = result.config.study_seeds
+    matrices = [result.seed_matrices[s] for s in seeds]
+    lines = ["## Over optimiser seeds", ""]
+    lines += seeds_table_markdown(result.rows, seeds)
+    lines += ["", "Every seed's row: `summary_seeds.csv`. EOP/SOP figures are the returned (robust) design as "
+              "observed in its study; robust mean: its mean over jittered copies.", "",
+              "Cross-evaluation, ratio to the nominal on each terrain (each seed's EOPs, median (min-max)):", ""]
+    lines += ratio_matrix_markdown(matrices)
+    lines += ["", "Own design best on its terrain, per seed:", ""]
+    for terrain, (won, n) in own_wins(matrices).items():
+        lines.append(f"- {terrain}: {won} of {n} seed(s)")
+    lines += ["", "| seed | studies' wall time |", "|---|---|"]
+    for seed, wall in seed_wall_times(result).items():
+        lines.append(f"| {seed} | {'-' if wall is None else format_duration(wall)} |")
+    lines += ["", f"Cross-evaluation (all seeds): {format_duration(result.crosseval_wall_s)} this session.", ""]
+    return lines
 
 
 def write_summary_md(path: Path, result: CampaignResult, seeds: Mapping[str, Sequence[int]],
@@ -39,7 +71,9 @@ def write_summary_md(path: Path, result: CampaignResult, seeds: Mapping[str, Seq
               + (f" ({totals.interrupted} interrupted session(s) not counted)" if totals.interrupted > 0
                  else "") + " |", ""]
 
-    lines += ["## The paper's table", "",
+    if config.seeds > 1:
+        lines += seeds_section(result)
+    lines += ["## The paper's table" + (" (median over seeds)" if config.seeds > 1 else ""), "",
               "Per terrain, the best trial of the efficiency optimisation (EOP) and of the speed optimisation "
               "(SOP), and the nominal MiniRHex on the same terrain and seed; the ratios are the EOP's efficiency "
               "and the SOP's speed over the nominal's. \"(fell)\": that trial tipped past 60 deg (scored as "
@@ -70,14 +104,21 @@ def write_summary_md(path: Path, result: CampaignResult, seeds: Mapping[str, Seq
         lines.append(f"- `{p.relative_to(result.out_dir)}`" + (f", `whegs/{name}/`" if whegs.is_dir() else ""))
     lines.append("")
 
-    lines += ["## Studies", "", "| study | trials | failed | fell | best trial | wall time (last session) | report |",
-              "|---|---|---|---|---|---|---|"]
+    lines += ["## Studies", "", "Returned trial: the robust pick (`offboard.opt.robust`); best observed: the "
+              "highest observed score.", "",
+              "| study | trials | failed | fell | returned trial | best observed trial | observed | robust mean "
+              "| std | min | wall time (last session) | report |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for s in result.studies:
         failed = sum(1 for r in s.records if not r.ok)
         fell = sum(1 for r in s.records if r.fell)
         wall_s = "-" if s.wall_s is None else format_duration(s.wall_s)
         best = "-" if s.best is None else str(s.best.index)
-        lines.append(f"| {s.spec.name} | {len(s.records)} | {failed} | {fell} | {best} | {wall_s} | "
+        observed = best_record(s.records, s.spec.config.objective_spec)
+        pick = s.robust.pick if s.robust is not None else None
+        robust = [fmt(getattr(pick, k, None)) for k in ("nominal", "mean", "std", "minimum")] if pick else ["-"] * 4
+        lines.append(f"| {s.spec.name} | {len(s.records)} | {failed} | {fell} | {best} | "
+                     f"{observed.index if observed else '-'} | {' | '.join(robust)} | {wall_s} | "
                      f"`{STUDIES_DIR}/{s.spec.name}/report.md` |")
     if result.missing:
         lines += ["", "No design from: " + ", ".join(result.missing) + " (every trial failed; see their logs)."]

@@ -47,6 +47,9 @@ class PaperRow:
     nominal: Mapping[str, Any] | None
     eop_trial: int | None = None
     sop_trial: int | None = None
+    #: The robust selection of the returned design: mean, std, min over its jittered copies.
+    eop_robust: Mapping[str, Any] | None = None
+    sop_robust: Mapping[str, Any] | None = None
 
     @property
     def eop_ratio(self) -> float | None:

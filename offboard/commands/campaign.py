@@ -52,6 +52,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--cross-seeds", type=positive_int, default=None, metavar="K",
                    help="seeds per cross-evaluation cell on a seeded terrain (rough): the campaign's seed and the "
                         "next K-1 (default 3); the other terrains are the same for every seed and get one")
+    p.add_argument("--seeds", type=positive_int, default=None, metavar="N",
+                   help="optimiser seeds per study: --seed, --seed + 1, ... (default 1); the summary gives every "
+                        "figure's median and min-max over them, studies in studies/OBJECTIVE-TERRAIN/seed-K/")
+    p.add_argument("--robust-top", type=non_negative_int, default=None, metavar="K",
+                   help="each study returns the best of its K best trials by mean over jittered copies "
+                        "(default 3; 0: the best trial observed)")
+    p.add_argument("--robust-copies", type=non_negative_int, default=None, metavar="J",
+                   help="jittered copies per candidate (print tolerance; other ground per copy on rough) (default 4)")
     p.add_argument("--evaluator", default=None, metavar="MODULE:FUNCTION",
                    help="trial function (default offboard.sim.trial:evaluate); "
                         "offboard.campaign.synthetic:terrain_trial for a fast dry run")
@@ -77,7 +85,8 @@ def run_campaign_command(args: argparse.Namespace) -> int:
     given = {"terrains": tuple(args.terrains) if args.terrains else None,
              "objectives": tuple(args.objectives) if args.objectives else None,
              "trials": args.trials, "seed": args.seed, "method": args.method, "duration_s": args.duration,
-             "power_model": args.power_model, "evaluator": args.evaluator, "cross_seeds": args.cross_seeds}
+             "power_model": args.power_model, "evaluator": args.evaluator, "cross_seeds": args.cross_seeds,
+             "seeds": args.seeds, "robust_top_k": args.robust_top, "robust_copies": args.robust_copies}
     out = _out_dir(args)
     try:
         if args.resume:
@@ -87,9 +96,9 @@ def run_campaign_command(args: argparse.Namespace) -> int:
     except CampaignError as exc:
         raise CliError(str(exc)) from exc
     if not args.quiet:
-        log.info("campaign: %d studies (%s x %s), %d trials each, %s, seed %d -> %s", len(config.studies()),
-                 " ".join(config.objectives), " ".join(config.terrains), config.trials, config.method, config.seed,
-                 out)
+        log.info("campaign: %d studies (%s x %s x %d seed(s)), %d trials each, %s, seed %d -> %s",
+                 len(config.studies()), " ".join(config.objectives), " ".join(config.terrains), config.seeds,
+                 config.trials, config.method, config.seed, out)
     try:
         result = run_campaign(config, out, resume=bool(args.resume), workers=args.workers, scheduler=args.scheduler,
                               show_progress=not args.quiet, export=not args.no_export)
@@ -109,6 +118,8 @@ def run_campaign_command(args: argparse.Namespace) -> int:
 def _print_summary(result) -> None:
     from offboard.campaign.tables import design_label, fmt, fmt_ratio
 
+    if result.config.seeds > 1:
+        print(f"median over {result.config.seeds} optimiser seeds (min-max in summary.md)")
     print(f"{'terrain':8s} {'EOP m/J':>9s} {'SOP m/s':>9s} {'nominal m/J':>12s} {'nominal m/s':>12s} "
           f"{'EOP/nom':>8s} {'SOP/nom':>8s}")
     for r in result.rows:
