@@ -114,9 +114,18 @@ def main() -> int:
     ap.add_argument("--workers", type=int, default=2)
     args = ap.parse_args()
     from firmware_py.runtime.safety import LegStallDetector
+    from shared.buildability import check_morphology
+    from shared.schema import load_design
 
     threshold = math.degrees(LegStallDetector(6, 1.0, 1.0).min_commanded_rad)
-    jobs = [(d, t, args.seconds) for d in args.designs for t in args.terrains]
+    buildable = []
+    for name in args.designs:
+        if name != "nominal" and check_morphology(load_design(ROOT / name, require_morphology=True).morphology):
+            # Its whegs hit a shaft in the simulation (self-collision): a jammed leg, rightly caught.
+            print(f"skipped {name}: not buildable (shared.buildability)")
+            continue
+        buildable.append(name)
+    jobs = [(d, t, args.seconds) for d in buildable for t in args.terrains]
     print(f"1. most motion asked of a working leg without a reading change (threshold {threshold:g} deg)")
     print(f"{'design':40s} {'terrain':7s} {'deg':>6s} leg fault")
     overall = 0.0
