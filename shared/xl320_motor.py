@@ -23,9 +23,9 @@ the reflected rotor inertia. The motor constants follow from them (``MotorSpec``
   K_t I_stall,w - tau_c = tau_stall, so K_t = tau_stall / (I_stall,w - (1 - s) I_nl,w).
 
 So the model's stall torque, stall current, no-load speed and no-load current are the datasheet's
-(``datasheet_points``; a test pins each), whatever the share. K_t / K_e (about 0.74 at s = 0.5) is
-the gearbox's efficiency under load; the 0.17 A of no-load winding current turns about 0.066 N m
-of friction, half of it Coulomb (0.033 N m) at the default share.
+(``datasheet_points``; a test pins each), whatever the share. K_t / K_e (about 0.73 at s = 0.6) is
+the gearbox's efficiency under load; the 0.17 A of no-load winding current turns about 0.065 N m
+of friction, 40 % of it Coulomb (0.026 N m) at the default share.
 
 The simulated servo bus (``hil``) and the MuJoCo model (``offboard``) use these functions, so both
 spend the same energy for the same motion. Pure Python: the robot imports ``shared``.
@@ -63,10 +63,11 @@ class MotorSpec:
     # assumption; the datasheet's currents include it.
     idle_current_a: float = 0.01
     # The share of the friction turning freely at no-load speed that grows with speed (viscous);
-    # the rest is Coulomb. The datasheet allows 0..1; 0.5 is the neutral choice, and a Coulomb-heavy
-    # split would give the wheel-mode speed a deadband the firmware's tuning (speed proportional to
-    # command) does not show (docs/simulation.md).
-    no_load_viscous_share: float = 0.5
+    # the rest is Coulomb. The datasheet allows 0..1. A Coulomb-heavy split gives the wheel-mode
+    # command a deadband that the runtime, tuned on real XL-320s, cannot track through (its HIL
+    # tracking check fails up to 0.4): 0.6 is the lowest round share it tracks with margin
+    # (docs/simulation.md).
+    no_load_viscous_share: float = 0.6
     gear_ratio: float = 238.0
     # Reflected rotor inertia at the output (rotor about 1e-8 kg m^2 times 238^2), an estimate.
     output_inertia_kg_m2: float = 6e-4

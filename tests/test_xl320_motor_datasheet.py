@@ -59,8 +59,9 @@ def test_derived_constants_are_those_of_a_lossy_dc_motor():
     assert XL320.winding_resistance_ohm == pytest.approx(7.4 / 1.09)
     assert 0.0 < XL320.coulomb_friction_nm < 0.39
     assert 0.5 < XL320.gear_efficiency < 1.0
-    # half the no-load friction is Coulomb, half grows with speed
-    assert XL320.coulomb_friction_nm == pytest.approx(XL320.viscous_friction_nm_s * XL320.no_load_speed_rad_s)
+    # 40 % of the no-load friction is Coulomb, 60 % grows with speed
+    assert XL320.coulomb_friction_nm == pytest.approx(0.4 * XL320.no_load_friction_nm)
+    assert XL320.viscous_friction_nm_s * XL320.no_load_speed_rad_s == pytest.approx(0.6 * XL320.no_load_friction_nm)
 
 
 @pytest.mark.parametrize("share", [0.0, 0.25, 1.0])
