@@ -37,9 +37,13 @@ def _csv(path):
         return list(csv.DictReader(fh))
 
 
-def _best(records, metric):
-    ok = [r for r in records if r.ok]
-    return max(ok, key=lambda r: (r.metrics[metric], -r.index))
+def _returned(study):
+    """The trial a study returns: its robust pick (robust.json), the candidate with the best mean."""
+    records = {r.index: r for r in read_log(study / "trials.jsonl").records}
+    robust = json.loads((study / "robust.json").read_text())
+    means = [c["mean"] for c in robust["candidates"]]
+    assert robust["candidates"][0]["trial"] == robust["pick_trial"] and means[0] == max(means)
+    return records[robust["pick_trial"]]
 
 
 @pytest.fixture(scope="module")
@@ -83,14 +87,14 @@ def test_campaign_writes_every_output(finished, capsys):
     assert machine["crosseval"]["seeds"] == {"flat": [2], "rough": [2, 3, 4], "stairs": [2]}
 
 
-def test_the_paper_table_is_the_studies_best_trials_and_their_nominal(finished):
+def test_the_paper_table_is_the_studies_robust_picks_and_their_nominal(finished):
     out = finished
     rows = {r["terrain"]: r for r in _csv(out / "summary.csv")}
     assert list(rows) == list(TERRAINS)
     for terrain in TERRAINS:
         row = rows[terrain]
-        eop = _best(read_log(out / "studies" / f"efficiency-{terrain}" / "trials.jsonl").records, "efficiency_m_per_j")
-        sop = _best(read_log(out / "studies" / f"speed-{terrain}" / "trials.jsonl").records, "speed_mps")
+        eop = _returned(out / "studies" / f"efficiency-{terrain}")
+        sop = _returned(out / "studies" / f"speed-{terrain}")
         nominal = json.loads((out / "studies" / f"efficiency-{terrain}" / "nominal.json").read_text())["metrics"]
         assert float(row["eop_efficiency_m_per_j"]) == eop.metrics["efficiency_m_per_j"]
         assert float(row["eop_speed_mps"]) == eop.metrics["speed_mps"]
