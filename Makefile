@@ -35,11 +35,12 @@ endif
 	touch $(STAMP)
 
 # A short co-design run on flat with the built-in defaults (BO, efficiency, one worker per core);
-# a second `make demo` starts afresh. It ends by printing where the outputs are.
+# a second `make demo` starts afresh. It ends by printing where the outputs are. Its robust
+# selection is cheap (2 candidates x 3 jittered copies: 6 trials more than the 20).
 DEMO_TRIALS ?= 20
 demo: $(STAMP)
 	rm -rf $(DEMO_OUT)
-	$(GL_ENV) $(BIN)/rhex-codesign optimize --terrain flat --trials $(DEMO_TRIALS) --out $(DEMO_OUT)
+	$(GL_ENV) $(BIN)/rhex-codesign optimize --terrain flat --trials $(DEMO_TRIALS) --robust-top 2 --robust-copies 3 --out $(DEMO_OUT)
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
