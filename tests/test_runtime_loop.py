@@ -106,9 +106,10 @@ def test_walking_legs_follow_the_clock_within_tolerance(rig):
 
     r.seconds(4.0, record)
     errors.sort()
-    # Closed loop outside the blind arc; crossing it is open loop, so the worst case is larger.
+    # Closed loop outside the blind arc; crossing it is open loop (and the gearbox's friction slows the
+    # recovery speed a little), so the worst case is larger.
     assert math.degrees(errors[len(errors) // 2]) < 5.0
-    assert math.degrees(errors[-1]) < 25.0
+    assert math.degrees(errors[-1]) < 30.0
     stats = r.rt.loop.loop_stats()
     assert stats["bus_errors"] == 0 and r.rt.loop.fault is None
 
@@ -353,11 +354,17 @@ def test_link_watchdog_stops_walking_without_requests(rig):
     assert r.rt.loop.fault.kind == "link_watchdog" and r.rt.loop.mode == "stop"
 
 
-def test_stand_holds_the_pose(rig):
+def test_stand_holds_the_pose_to_within_the_gearbox_dead_band(rig):
+    from shared.xl320_motor import XL320
+
     r = rig(initial_deg=100.0)
     r.rt.loop.setup("stand")
     r.seconds(3.0)
-    assert all(abs(a) < math.radians(3) for a in r.leg_angles())
+    # The stand gain's command falls inside the static friction (a free shaft stops) this far from the
+    # pose: kp * error / full speed = Coulomb friction / drive torque per unit command.
+    gains = r.config.gains
+    dead_band_rad = XL320.coulomb_friction_nm / XL320.drive_gain_nm(7.4) * gains.full_speed_rad_s / gains.kp_stand_per_s
+    assert all(abs(a) < dead_band_rad + math.radians(1.0) for a in r.leg_angles())
 
 
 def test_trial_without_a_power_sensor_is_refused_by_name(rig):

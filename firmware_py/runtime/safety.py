@@ -154,9 +154,10 @@ class LegStallDetector:
     ``full_speed_rad_s`` x tick; a command inside the band may rightly leave the shaft still, as a
     leg holding its stand pose does) is summed; at ``min_commanded_rad`` the leg is stalled. Measured on the digital twin (``benchmarks/stall_margin.py``: the nominal and
     ten optimised designs on flat, rough, stairs and the ramp, start-up included), a working leg
-    was asked for at most 6.8 deg beyond the dead band without its reading changing (an optimised
-    design pushing into the ramp), so the threshold is 1.3 times that; a jammed leg reads the same
-    value throughout. Inside
+    was asked for at most 6.0 deg beyond the dead band without its reading changing (the nominal
+    pushing into the ramp), so the threshold is 1.5 times that; a jammed leg reads the same value
+    throughout. The dead band, 0.08 of full speed, sits above the model's Coulomb friction (about
+    0.06 of the drive at 7.4 V). Inside
     its blind arc a leg cannot be seen to stop, so there the check is the time blind: a leg whose
     commands since it went blind would have carried it across the arc ``blind_factor`` times over
     is stalled (a slow motor on a sagging battery crosses it on 1.4 times its commanded motion).
@@ -165,7 +166,7 @@ class LegStallDetector:
     def __init__(self, legs: int, full_speed_rad_s: float, tick_s: float,
                  min_commanded_rad: float = math.radians(9.0), max_motion_rad: float = math.radians(0.1),
                  blind_arc_rad: float = DEAD_ZONE_HALF_WIDTH_RAD * 2.0, blind_factor: float = 2.5,
-                 dead_band_ratio: float = 0.15) -> None:
+                 dead_band_ratio: float = 0.08) -> None:
         self.rad_per_ratio = full_speed_rad_s * tick_s
         self.dead_band_ratio = dead_band_ratio
         self.min_commanded_rad = min_commanded_rad
