@@ -32,6 +32,7 @@ from .objectives import Objective
 from .runlog import TrialRecord, json_safe
 from .space import BACK, FRONT, LOWER, THICKNESS, UPPER
 from .trial_pool import TrialPool
+from .worker import DEFAULT_EVALUATOR
 
 #: Print tolerance of an FDM-printed wheg (mm): its length (tip to hub) and its thickness.
 LENGTH_TOL_MM = 0.3
@@ -170,8 +171,6 @@ def is_seeded_terrain(evaluator: str, terrain: str) -> bool:
     """Whether the terrain's ground depends on the seed: for the simulator, what its terrain says;
     for another evaluator, its module-level ``SEEDED_TERRAINS`` (none if it has none)."""
     import importlib
-
-    from .study import DEFAULT_EVALUATOR
 
     if evaluator == DEFAULT_EVALUATOR:
         from offboard.sim.terrains import load_terrain

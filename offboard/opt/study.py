@@ -45,12 +45,11 @@ from .robust import (
 )
 from .runlog import RunLog, TrialRecord, json_safe
 from .selection import best_record, front_records
-from .worker import run_trial
+from .worker import DEFAULT_EVALUATOR, run_trial
 
 RUN_SCHEMA = "rhex-optimize-run/1"
 RUN_FILE = "run.json"
 LOG_FILE = "trials.jsonl"
-DEFAULT_EVALUATOR = "offboard.sim.trial:evaluate"
 #: Settings that define a run: a resumed run must agree on all of them.
 IDENTITY = ("terrain", "objective", "method", "seed", "duration_s", "power_model", "evaluator", "n_init",
             "max_torque_fraction")

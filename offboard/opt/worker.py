@@ -19,6 +19,8 @@ from typing import Any
 from shared.schema import Design
 
 TRACEBACK_CHARS = 2000
+#: The simulator's trial, the evaluator every run uses unless told otherwise (``MODULE:FUNCTION``).
+DEFAULT_EVALUATOR = "offboard.sim.trial:evaluate"
 
 
 def worker_name() -> str:
