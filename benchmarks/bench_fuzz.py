@@ -23,7 +23,7 @@ accepted case is corrupted content through the CRC or HMAC, and must not happen;
 it is a mutation that happens to be valid (``"period_s": 2.0`` -> ``2.5``), checked again.
 *Unchanged* counts mutations that gave a valid seed back (they are in no other column).
 
-    python benchmarks/bench_fuzz.py                 # 10^6 cases per target (about an hour in all)
+    python benchmarks/bench_fuzz.py                 # 10^6 cases per target (about 40 min in all, 2 busy cores)
     python benchmarks/bench_fuzz.py --cases 20000 --target design --seed 3
 
 ``make test`` runs a few thousand per target (``tests/test_redteam_fuzz.py``).
