@@ -117,3 +117,17 @@ def test_bo_fits_a_noise_term_and_logs_it_with_each_model_suggestion(tmp_path):
                        export=False)
     model = [r for r in result.records if r.proposal.get("kind") == "model"]
     assert model and all(len(r.proposal["noise"]) == 1 and r.proposal["noise"][0] > 0 for r in model)
+
+
+def test_optimize_cli_takes_the_robust_settings_and_prints_the_robust_mean(tmp_path, capsys):
+    from offboard.cli import main
+
+    out = tmp_path / "run"
+    assert main(["optimize", "--quiet", "--method", "random", "--trials", "4", "--evaluator", SPIKED,
+                 "--robust-top", "2", "--robust-copies", "2", "--workers", "1", "--no-export", "--out", str(out)]) == 0
+    run = json.loads((out / "run.json").read_text())
+    assert run["robust_top_k"] == 2 and run["robust_copies"] == 2
+    assert "robust mean" in capsys.readouterr().out
+    with pytest.raises(SystemExit) as exited:
+        main(["optimize", "--robust-copies=-1", "--out", str(tmp_path / "x")])
+    assert exited.value.code == 2 and "--robust-copies" in capsys.readouterr().err

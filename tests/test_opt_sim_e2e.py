@@ -49,7 +49,10 @@ def test_tiny_bo_run_on_the_simulator_survives_sigkill_and_writes_every_output(t
 
     best = load_design(out / "best.json", require_morphology=True)
     assert best.meta["terrain"] == "flat" and best.meta["method"] == "bo"
-    assert best.meta["predicted"]["efficiency_m_per_j"] == max(r.objective[0] for r in records)
+    # best.json is the robust pick: one of the 3 best trials observed, with its mean over 4 jittered copies.
+    top = sorted((r.objective[0] for r in records), reverse=True)[:3]
+    assert best.meta["predicted"]["efficiency_m_per_j"] in top
+    assert best.meta["robust"]["copies"] == 4 and best.meta["robust"]["min"] <= best.meta["robust"]["mean"]
     model = mujoco.MjModel.from_xml_path(str(out / "scene" / "scene.xml"))
     assert model.nbody > 6
     assert len(list((out / "whegs").glob("wheg_*.stl"))) == 6 and (out / "whegs" / "whegs_plate.3mf").exists()
