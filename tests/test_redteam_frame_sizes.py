@@ -2,9 +2,10 @@
 
 A design's ``meta`` is bounded once encoded (``shared.schema.MAX_META_BYTES``), so the largest
 valid design is built here (every float at its longest repr within bounds, ``meta`` filled to the
-byte in several shapes) and pushed through the real runtime and link server. The push request
-and its ack must fit unshortened; status must always fit (the server shortens an oversized ack,
-``"truncated": true``), keeping the gait it reports.
+byte in several shapes) and pushed through the real runtime and link server. The push request,
+its ack and status must fit unshortened: replies carry a design's meta as its name only, and the
+robot's own text (fault details, warnings) clipped. (The server would still shorten an oversized
+ack, ``"truncated": true``, as a last line of defence.)
 """
 
 from __future__ import annotations
@@ -128,7 +129,8 @@ def test_status_fits_one_frame_with_the_largest_design_and_a_full_fault_history(
     loop.last_bus_error = "b" * 600
     runtime.service.warnings = ["w" * 600] * 5
     reply = _exchange(server, Request("status", LONGEST_ID))
-    assert reply.ok
+    assert reply.ok and "truncated" not in reply.body
+    assert len(reply.body["faults"]) == 5 and reply.body["design"]["meta"] == {}
     assert reply.body["gait"] == loop.design.gait.to_dict()
     assert reply.body["design"]["gait"] == loop.design.gait.to_dict()
     assert reply.body["mode"] == "stop"

@@ -242,7 +242,7 @@ class ControlLoop:
             return
         self.bus_errors += 1
         self.consecutive_bus_failures += 1
-        self.last_bus_error = str(exc)
+        self.last_bus_error = str(exc)[:200]
         who = self.servo_name(sid) if sid is not None else "servo bus"
         self.warnings.warning(f"bus:{sid}", "%s: %s", who, exc)
         if self.consecutive_bus_failures >= self.config.max_bus_failures and self.fault is None:

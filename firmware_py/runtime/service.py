@@ -34,6 +34,33 @@ from shared.version import VERSION
 
 log = logging.getLogger(__name__)
 
+#: Status and acks never echo anything unbounded: a design's meta is reduced to its name, and text of
+#: the robot's own (fault details, warnings) is clipped, so every reply fits one link frame.
+STATUS_FAULTS = 5
+STATUS_WARNINGS = 6
+TEXT_CHARS = 240
+NAME_CHARS = 80
+
+
+def _clip(text: str, limit: int = TEXT_CHARS) -> str:
+    text = str(text)
+    return text if len(text) <= limit else text[:limit - 3] + "..."
+
+
+def _fault_dict(fault: Any) -> dict[str, Any]:
+    out = fault.to_dict()
+    out["detail"] = _clip(out["detail"])
+    return out
+
+
+def design_summary(design: Design) -> dict[str, Any]:
+    """The design as status and acks report it: gait and morphology whole, meta only its name."""
+    out = design.to_dict()
+    name = design.meta.get("name") if isinstance(design.meta, dict) else None
+    out["meta"] = {"name": _clip(name, NAME_CHARS)} if isinstance(name, str) else {}
+    return out
+
+
 #: How long a request waits for the loop to take it.
 COMMAND_TIMEOUT_S = 2.0
 #: Clearing a servo fault reboots servos (up to a second each).
@@ -104,6 +131,8 @@ class RobotService:
 
     def _stop_trial(self, t: float) -> dict[str, Any]:
         result = self.loop.stop_trial(t)
+        result["faults_during_trial"] = [
+            dict(f, detail=_clip(f["detail"])) for f in result["faults_during_trial"][-STATUS_FAULTS:]]
         trial_id, self.trial_id = self.trial_id, None
         result["trial_id"] = trial_id
         self.loop.recorder.event("trial_stop", t, trial_id=trial_id, result=dict(result))
@@ -148,7 +177,7 @@ class RobotService:
                 self._undo_push(previous)
                 raise Refusal(messages.INTERNAL, f"the design could not be stored, so it was not applied: {exc}") \
                     from exc
-        result.update({"accepted": True, "stored": self.store is not None, "design": design.to_dict(),
+        result.update({"accepted": True, "stored": self.store is not None, "design": design_summary(design),
                        "running_gait": self.loop.controller.gait.to_dict(), "mode": str(self.loop.mode)})
         gait = design.gait.to_dict()
         self.loop.recorder.event("push", self.loop.clock(), gait=gait,
@@ -237,19 +266,19 @@ class RobotService:
             "phase": traj.phase(now) if walking else None,
             "last_switch": ({"clock_s": traj.switches[-1].t_s, "phase": traj.switches[-1].phase,
                              "gait": traj.switches[-1].gait.to_dict()} if traj.switches else None),
-            "design": loop.design.to_dict(),
+            "design": design_summary(loop.design),
             "installed_whegs": self.installed_whegs[0].to_dict(),
             "whegs_source": dict(self.installed_whegs[1]),
             "loop": loop.loop_stats(),
-            "fault": loop.fault.to_dict() if loop.fault is not None else None,
-            "faults": [f.to_dict() for f in loop.fault_history],
+            "fault": _fault_dict(loop.fault) if loop.fault is not None else None,
+            "faults": [_fault_dict(f) for f in loop.fault_history[-STATUS_FAULTS:]],
             "battery": loop.battery.to_dict(),
             "energy": self._energy_status(),
             "servos": {str(k): v.to_dict() for k, v in sorted(loop.servo_health.items())},
             "legs": legs,
             "link": self.link_stats.to_dict() if self.link_stats is not None else None,
             "recorder": loop.recorder.status(),
-            "warnings": list(self.warnings) + [w for w in (loop.recorder.warning(),) if w],
+            "warnings": [_clip(w) for w in (list(self.warnings) + [loop.recorder.warning()])[-STATUS_WARNINGS:] if w],
         }
 
     def _energy_status(self) -> dict[str, Any] | None:
