@@ -4,10 +4,10 @@ Part A runs the unmodified robot ``Runtime`` against the twin bus in-process on 
 (``rhexsim://``, one fake clock: no scheduling, no wire time, no power-sensor sampling), so each
 effect can be switched on alone:
 
-- ``evaluate``: the simulator's 10 s trial from rest (as optimised); ``evaluate, old start``:
-  the same before the fix of 1037cbe (leg states of the settle carried into the walk);
+- ``evaluate``: the simulator's 10 s trial from rest (as optimised: stand, then the robot's own
+  start-up);
 - ``sim steady``: the simulator's own loop over a window of steady walking (4 s warm-up);
-- ``runtime from rest``: the runtime walks the twin from evaluate's settled start pose, with its
+- ``runtime from rest``: the runtime walks the twin from evaluate's settled stand, with its
   2 s start-up ramp (default) or none; ``runtime steady``: after the ramp and 2 s more;
 - ``+ latency D ms``: steady, with the speeds written D ms after the positions were read
   (the real bus's read-to-write time is about 1.4 ms; 5 ms is a whole tick);
@@ -43,7 +43,7 @@ from hil.sim_time import PortTime, SimClock  # noqa: E402
 from hil.twin import TwinBus, TwinWorld  # noqa: E402
 from hil.twin_check import run_check, steady_reference  # noqa: E402
 from offboard.sim import trial as trial_module  # noqa: E402
-from offboard.sim.trial import Walk, evaluate  # noqa: E402
+from offboard.sim.trial import evaluate  # noqa: E402
 from shared.controller import Mode  # noqa: E402
 from shared.schema import load_design  # noqa: E402
 
@@ -96,16 +96,6 @@ def runtime_on_sim_time(design, seconds: float, *, start: str, ramp_s: float = 2
         protocol_rhexsim.time = saved
 
 
-def evaluate_old_start(design, seconds: float) -> dict:
-    """``evaluate`` as it was before 1037cbe: the settle's leg states carried into the walk."""
-    walk = Walk(design)
-    walk.controller.reset = lambda: None
-    walk.settle()
-    for _ in range(int(round(seconds / walk.tick_s))):
-        walk.tick()
-    return walk.plant.metrics()
-
-
 def evaluate_unquantised(design, seconds: float) -> dict:
     """``evaluate`` with exact sensor angles (the 60 deg blind arc kept)."""
     from shared.xl320_units import SENSOR_RANGE_RAD
@@ -128,7 +118,6 @@ def part_a(design, seconds: float) -> None:
     ref = ev["efficiency_m_per_j"]
     print(f"  {'':34s} {'m/J':>8s} {'m/s':>8s} {'W':>7s} {'/eval':>7s}")
     print(row("evaluate", ev, ref))
-    print(row("evaluate, old start (before fix)", evaluate_old_start(design, seconds), ref))
     print(row("evaluate, unquantised sensor", evaluate_unquantised(design, seconds), ref))
     steady = steady_reference(design, "flat", seconds)
     print(row("sim steady (4 s warm-up)", steady, ref))
