@@ -12,6 +12,7 @@ COMMANDS = (
     "offboard.commands.link",
     "offboard.commands.logs",
     "offboard.commands.plot_log",
+    "offboard.commands.calibrate",
     "offboard.commands.optimize",
     "offboard.commands.campaign",
     "offboard.commands.export",

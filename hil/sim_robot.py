@@ -1,0 +1,255 @@
+"""The whole robot in one process on simulated time: the real runtime walking the twin, fast and deterministic.
+
+``SimRobot`` is what ``rhex-hil bus --twin`` + ``rhex-hil power`` + ``rhex-robot run`` are as
+processes, in-process on one ``SimClock``: the twin bus (``hil.twin``, with a plant file when
+given) behind ``rhexsim://``, the ROBOTIS-SDK driver, a simulated INA226 read by the real INA
+driver and ``PowerSampler`` (one sample per tick), the flight recorder writing MCAP files when a
+directory is given, and the unmodified ``Runtime``. Time moves only when the robot ticks, so a
+10 s trial costs what its physics and the runtime's Python cost (about real time on one core),
+and the same calls give the same numbers.
+
+``client`` answers the laptop's requests the way ``shared.link.client.LinkClient`` does (same
+methods, ``RefusedError`` for a refusal): each request is encoded and decoded as a link message
+and handled by the runtime's ``RobotService`` on another thread while this thread ticks the loop,
+so pushes, modes and trials go through the runtime's own code, its power path included. ``sleep``
+ticks the robot for that long; ``now`` is the simulated clock; ``distance(since, until)`` is the
+twin's progress over a window of it (what ``hil.twin_distance`` serves a real twin's laptop).
+
+Benchmarks and tests use it for calibration logs and refinement trials; the same steps as real
+processes over ptys are ``hil/suite``.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+from firmware_py.config import RobotConfig
+from firmware_py.power.ina import Ina226
+from firmware_py.power.sampler import PowerSampler
+from firmware_py.runtime.robot import Runtime
+from firmware_py.xl320.driver import ServoBus
+from hil.plant_file import PlantFile
+from hil.power_sim import SimulatedIna, SimulatedWordBus
+from hil.serial_handlers import protocol_rhexsim
+from hil.serial_handlers.protocol_rhexsim import unregister_bus, url_for
+from hil.sim_time import PortTime, SimClock
+from hil.twin import TwinBus, TwinWorld
+from hil.twin_distance import PoseTrack
+from shared.link import messages
+from shared.link.errors import LinkTimeoutError, RefusedError
+from shared.mounts import default_mounts
+from shared.schema import Design, Gait
+
+log = logging.getLogger(__name__)
+
+#: A request the loop has not finished within this much real time is a hung runtime.
+REQUEST_TIMEOUT_S = 30.0
+#: The writer thread of the recorder runs in real time; this much simulated time at most between syncs.
+RECORDER_SYNC_S = 1.0
+
+
+class SimRobot:
+    """See the module docstring. Use as a context manager (``close`` restores the port's clock)."""
+
+    def __init__(self, design: Design, terrain: str = "flat", seed: int = 0, *, plant: PlantFile | None = None,
+                 log_dir: str | Path | None = None, start_mode: str = "stand",
+                 config: RobotConfig | None = None) -> None:
+        design.require_morphology()
+        self.clock = SimClock()
+        self._saved_time = protocol_rhexsim.time
+        protocol_rhexsim.time = PortTime(self.clock)
+        base = config or RobotConfig()
+        # The whegs of the design are the ones fitted: pushes of its gaits are accepted.
+        self.config = replace(base, whegs=design.require_morphology())
+        supply_v = plant.supply_voltage_v if plant is not None and plant.supply_voltage_v else 7.4
+        self.world = TwinWorld.from_design(design, terrain, seed, config=self.config, supply_v=supply_v,
+                                           plant_file=plant)
+        self.bus = TwinBus(self.world, clock=self.clock, supply_v=supply_v)
+        self.track = PoseTrack()
+        self.bus.track = self.track
+        self.url = url_for(self.bus)
+        self.driver = ServoBus.open(self.url)
+        chip = SimulatedIna("ina226", source=lambda: (self.bus.supply_voltage_v, self.bus.supply_current_a),
+                            clock=self.clock)
+        self.sensor = Ina226(SimulatedWordBus({0x40: chip}), 0x40, clock=self.clock, sleep=self.clock.sleep)
+        self.sampler = PowerSampler(self.sensor, rate_hz=self.config.rate_hz, clock=self.clock)
+        self.recorder = None
+        # The files' wall time: the simulated clock at a fixed offset, as one boot's clocks are.
+        self._wall_offset_s = time.time() - self.clock.now
+        if log_dir is not None:
+            from firmware_py.telemetry import Recorder
+
+            self.recorder = Recorder(self.config.telemetry, log_dir, default_mounts(self.config.zero_offsets_rad),
+                                     robot_name=self.config.name, rate_hz=self.config.rate_hz,
+                                     servo_ids=self.config.servo_ids, clock=self.clock,
+                                     wall_clock=lambda: self.clock.now + self._wall_offset_s).start()
+        self.runtime = Runtime(self.config, self.driver, design, sampler=self.sampler, clock=self.clock,
+                               sleep=self.clock.sleep, recorder=self.recorder)
+        self.period_s = 1.0 / self.config.rate_hz
+        self._t0 = self.clock.now
+        self._k = 0
+        self._synced_at = self.clock.now
+        self.runtime.loop.setup(start_mode)
+        self.client = SimClient(self)
+
+    # --- time -----------------------------------------------------------------------------------
+    def now(self) -> float:
+        return self.clock.now
+
+    def tick(self) -> None:
+        """One control tick: the clock moves to the tick's deadline, the sensor is sampled, the loop steps."""
+        self._k += 1
+        self.clock.now = max(self.clock.now, self._t0 + self._k * self.period_s)
+        self.sampler.sample_once()
+        self.runtime.loop.step(self.clock.now)
+        if self.recorder is not None and self.clock.now - self._synced_at >= RECORDER_SYNC_S:
+            self.recorder.flush()
+            self._synced_at = self.clock.now
+
+    def sleep(self, seconds: float) -> None:
+        """Let the robot run for ``seconds`` of simulated time."""
+        for _ in range(max(0, int(round(seconds / self.period_s)))):
+            self.tick()
+
+    def distance(self, since_s: float, until_s: float) -> float:
+        """The twin's forward progress between two moments of the simulated clock (m)."""
+        return self.track.window(since_s, until_s)["progress_m"]
+
+    # --- requests -------------------------------------------------------------------------------
+    def request(self, kind: str, body: dict[str, Any] | None = None, rid: int = 1) -> dict[str, Any]:
+        request = messages.decode_request(messages.encode_request(messages.Request(kind, rid, body or {})))
+        outcome: dict[str, Any] = {}
+
+        def handle() -> None:
+            try:
+                outcome["body"] = self.runtime.handle(request)
+            except messages.Refusal as exc:
+                outcome["refusal"] = exc
+            except BaseException as exc:  # noqa: BLE001 - re-raised on the caller's thread
+                outcome["error"] = exc
+
+        worker = threading.Thread(target=handle, name=f"sim-link-{kind}", daemon=True)
+        worker.start()
+        deadline = time.monotonic() + REQUEST_TIMEOUT_S
+        commands = self.runtime.loop.commands
+        while worker.is_alive():
+            if not commands.empty():
+                self.tick()  # the loop takes the request between two ticks, as on the robot
+            else:
+                worker.join(0.0005)
+            if time.monotonic() > deadline:
+                raise LinkTimeoutError(f"the simulated robot did not answer {kind} within {REQUEST_TIMEOUT_S:g} s")
+        if "error" in outcome:
+            raise outcome["error"]
+        if "refusal" in outcome:
+            r = outcome["refusal"]
+            raise RefusedError(r.reason, r.detail, r.problems, r.body)
+        return outcome["body"]
+
+    # --- life cycle -----------------------------------------------------------------------------
+    def close(self) -> None:
+        try:
+            self.runtime.loop.safe_stop()
+        finally:
+            if self.recorder is not None:
+                self.recorder.close()
+            self.driver.close()
+            unregister_bus(self.url.split("://", 1)[1])
+            protocol_rhexsim.time = self._saved_time
+
+    def __enter__(self) -> SimRobot:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class SimClient:
+    """``LinkClient``'s requests, answered by a ``SimRobot``."""
+
+    def __init__(self, robot: SimRobot) -> None:
+        self.robot = robot
+        self._rid = 0
+
+    def request(self, kind: str, body: dict[str, Any] | None = None) -> dict[str, Any]:
+        self._rid += 1
+        return self.robot.request(kind, body, self._rid)
+
+    def ping(self) -> dict[str, Any]:
+        return self.request("ping")
+
+    def status(self) -> dict[str, Any]:
+        return self.request("status")
+
+    def push(self, design: Design, force: bool = False) -> dict[str, Any]:
+        return self.request("push", {"design": design.to_dict(), "force": force})
+
+    def set_mode(self, mode: str) -> dict[str, Any]:
+        return self.request("mode", {"mode": mode})
+
+    def trial_start(self, walk: bool = True) -> dict[str, Any]:
+        return self.request("trial_start", {"walk": walk})
+
+    def trial_stop(self) -> dict[str, Any]:
+        return self.request("trial_stop")
+
+    def close(self) -> None:
+        pass
+
+
+def efficiency_on(robot: SimRobot, seconds: float) -> dict[str, float]:
+    """One measured trial as ``rhex-codesign trial`` runs it, with the twin's distance: m/J and more."""
+    client = robot.client
+    client.trial_start()
+    robot.sleep(seconds)
+    result = client.trial_stop()
+    stop = robot.now()
+    start = stop - float(result["duration_s"])
+    distance = robot.distance(start, stop)
+    energy = float(result["energy_j"])
+    return {"distance_m": distance, "energy_j": energy, "duration_s": float(result["duration_s"]),
+            "efficiency_m_per_j": distance / energy if energy > 0 else math.nan}
+
+
+#: Gaits that excite the motor and the ground differently: a calibration session walks each from
+#: standing. Their swing (fast-phase) speeds span 2..14 rad/s, so the friction's Coulomb and viscous
+#: parts separate; their stance speeds and arcs differ too. The nominal gait comes first.
+CALIBRATION_GAITS = (
+    Gait(2.0, 0.42, 0.0, 40.0),
+    Gait(3.0, 0.2, -30.0, 60.0),
+    Gait(1.2, 0.5, -10.0, 45.0),
+    Gait(2.6, 0.3, -20.0, 50.0),
+    Gait(0.9, 0.55, 5.0, 50.0),
+    Gait(2.2, 0.35, -25.0, 45.0),
+    Gait(1.5, 0.45, -5.0, 30.0),
+    Gait(2.8, 0.4, -15.0, 35.0),
+)
+
+
+def calibration_session(robot: SimRobot, gaits=CALIBRATION_GAITS, walk_s: float = 12.0,
+                        stand_s: float = 1.5) -> list[dict[str, Any]]:
+    """What a field team does to log a calibration: for each gait, push it while standing, then a
+    trial of ``walk_s`` (walking from stand), then ``stand_s`` standing. Returns the trials' results."""
+    client = robot.client
+    morphology = robot.config.whegs
+    results = []
+    robot.sleep(stand_s)
+    for gait in gaits:
+        client.push(Design(gait, morphology))
+        robot.sleep(0.1)
+        client.trial_start()
+        robot.sleep(walk_s)
+        results.append(client.trial_stop())
+        robot.sleep(stand_s)
+        if robot.runtime.loop.fault is not None:
+            # What a team does after a leg stalled going back to stand: clear it, stand again.
+            log.warning("calibration session: %s; clearing it (mode stand)", robot.runtime.loop.fault.detail)
+            client.set_mode("stand")
+            robot.sleep(stand_s)
+    return results
