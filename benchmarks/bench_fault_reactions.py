@@ -39,7 +39,9 @@ FAULTS = {
 MAX_TICKS = 2000
 
 
-def _reaction(spec: str, after_s: float) -> tuple[int | None, int | None, str]:
+def fault_reaction(spec: str, after_s: float, watch_leg: int = 3) -> tuple[int | None, int | None, str, bool]:
+    """Walk the nominal gait, inject ``spec`` ``after_s`` after the start-up ramp; returns (ticks to zero
+    speeds, ticks to the latched fault, its kind, whether ``watch_leg`` read blind when it began)."""
     clock = SimClock()
     protocol_rhexsim.time = PortTime(clock)
     world = default_world(range(1, 7), initial_angles_rad=dict.fromkeys(range(1, 7), math.radians(150.0)))
@@ -58,6 +60,7 @@ def _reaction(spec: str, after_s: float) -> tuple[int | None, int | None, str]:
         loop.setup("walk")
         for _ in range(int(round((config.start_ramp_s + after_s) / period))):
             tick()
+        blind = loop.readings[watch_leg - 1] is None
         fault = parse_fault(spec)
         sim.add_fault(fault)
         # A servo that hears nothing keeps its last speed whatever the runtime writes: count the others.
@@ -72,7 +75,7 @@ def _reaction(spec: str, after_s: float) -> tuple[int | None, int | None, str]:
                 latched_at = k
             if zero_at is not None and latched_at is not None:
                 break
-        return zero_at, latched_at, loop.fault.kind if loop.fault is not None else "-"
+        return zero_at, latched_at, loop.fault.kind if loop.fault is not None else "-", blind
     finally:
         driver.close()
         unregister_bus(url.split("://", 1)[1])
@@ -99,9 +102,9 @@ def main() -> int:
           f"({args.moments} moments over a {period_s:g} s cycle, nominal gait, simulated time)")
     print(f"{'fault':50s} {'zero speeds':>14s} {'latched':>14s}  kind")
     for label, spec in FAULTS.items():
-        results = [_reaction(spec, m) for m in moments]
-        kinds = sorted({kind for _, _, kind in results})
-        print(f"{label:50s} {_span([z for z, _, _ in results]):>14s} {_span([lt for _, lt, _ in results]):>14s}  "
+        results = [fault_reaction(spec, m) for m in moments]
+        kinds = sorted({kind for _, _, kind, _ in results})
+        print(f"{label:50s} {_span([z for z, _, _, _ in results]):>14s} {_span([lt for _, lt, _, _ in results]):>14s}  "
               f"{', '.join(kinds)}")
     return 0
 

@@ -20,6 +20,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
 
 DEFAULT_DESIGNS = ["nominal", "examples/optimised_flat.json"] + sorted(
     str(p.relative_to(ROOT)) for p in (ROOT / "docs" / "results_designs").glob("*.json"))
@@ -67,43 +68,12 @@ def _max_asked_without_motion(job: tuple[str, str, float]) -> tuple[str, str, fl
 
 
 def _jam_reaction(after_s: float) -> tuple[float, float, bool]:
+    from bench_fault_reactions import fault_reaction
+
     from firmware_py.config import RobotConfig
-    from firmware_py.runtime.robot import Runtime
-    from firmware_py.xl320.driver import ServoBus
-    from hil.bus_faults import parse_fault
-    from hil.bus_sim import SimulatedBus, default_world
-    from hil.serial_handlers import protocol_rhexsim
-    from hil.serial_handlers.protocol_rhexsim import unregister_bus, url_for
-    from hil.sim_time import PortTime, SimClock
-    from shared.schema import nominal_design
 
-    clock = SimClock()
-    protocol_rhexsim.time = PortTime(clock)
-    world = default_world(range(1, 7), initial_angles_rad=dict.fromkeys(range(1, 7), math.radians(150.0)))
-    sim = SimulatedBus(world=world, clock=clock)
-    url = url_for(sim)
-    driver = ServoBus.open(url)
-    config = RobotConfig()
-    loop = Runtime(config, driver, nominal_design(), clock=clock, sleep=clock.sleep).loop
-    period = 1.0 / config.rate_hz
-
-    def tick() -> None:
-        clock.now += period
-        loop.step(clock.now)
-
-    loop.setup("walk")
-    for _ in range(int(round((config.start_ramp_s + after_s) / period))):
-        tick()
-    blind = loop.readings[2] is None
-    sim.add_fault(parse_fault("stuck@3"))
-    start = clock.now
-    for _ in range(400):
-        tick()
-        if loop.fault is not None:
-            break
-    driver.close()
-    unregister_bus(url.split("://", 1)[1])
-    return after_s, clock.now - start, blind
+    _, latched_ticks, _, blind = fault_reaction("stuck@3", after_s)
+    return after_s, math.inf if latched_ticks is None else latched_ticks * RobotConfig().gains.tick_s, blind
 
 
 def main() -> int:
