@@ -88,24 +88,44 @@ class StateStore:
     def counter_path(self) -> Path:
         return self.directory / COUNTER_FILE
 
-    # The design.
+    # Checksummed records (the design, the installed whegs): written whole, checked whole on load.
 
-    def save_design(self, design: Design) -> None:
-        obj = design.to_dict()
-        record = {"store": STORE_ID, "sha256": _digest(obj), "accepted_at_unix": time.time(), "design": obj}
-        atomic_write(self.design_path, (json.dumps(record, indent=2, allow_nan=False) + "\n").encode("utf-8"))
+    def _write_record(self, path: Path, store_id: str, key: str, obj: dict[str, Any], **fields: Any) -> None:
+        record = {"store": store_id, "sha256": _digest(obj), **fields, key: obj}
+        atomic_write(path, (json.dumps(record, indent=2, allow_nan=False) + "\n").encode("utf-8"))
 
-    def load_design(self) -> tuple[Design, str | None]:
-        """(design to run, warning or None): the stored design, or nominal if none or damaged."""
-        path = self.design_path
+    @staticmethod
+    def _read_record(raw: bytes, store_id: str, key: str, what: str) -> tuple[dict[str, Any], dict[str, Any]]:
+        """(the record, its checked payload ``record[key]``); ``ValueError`` saying what is wrong."""
+        try:
+            record = json_limits.loads(raw)
+        except json_limits.JsonLimitError as exc:
+            raise ValueError(f"not JSON within limits: {exc}") from exc
+        if not isinstance(record, dict) or record.get("store") != store_id:
+            raise ValueError(f"not a {store_id} record")
+        obj = record.get(key)
+        if not isinstance(obj, dict):
+            raise ValueError(f"no {what} in the record")
+        try:
+            digest = _digest(obj)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"{what} not canonicalisable: {exc}") from exc
+        if digest != record.get("sha256"):
+            raise ValueError("checksum mismatch")
+        return record, obj
+
+    @staticmethod
+    def _load(path: Path, parse, missing, what: str, fallback: str) -> tuple[Any, str | None]:
+        """(``parse(raw)``, None); ``missing`` and a warning when the file is unreadable or damaged
+        (a damaged file is kept beside as ``.damaged`` so nothing is lost)."""
         try:
             raw = path.read_bytes()
         except FileNotFoundError:
-            return nominal_design(), None
+            return missing, None
         except OSError as exc:
-            return nominal_design(), f"stored design {path} unreadable ({exc.strerror or exc}); running nominal"
+            return missing, f"{what} {path} unreadable ({exc.strerror or exc}); {fallback}"
         try:
-            design = self._parse(raw)
+            return parse(raw), None
         except ValueError as exc:
             kept = path.with_name(path.name + ".damaged")
             try:
@@ -113,26 +133,20 @@ class StateStore:
                 where = f"kept as {kept}"
             except OSError:
                 where = "left in place"
-            return nominal_design(), f"stored design {path} is damaged ({exc}); {where}; running nominal"
-        return design, None
+            return missing, f"{what} {path} is damaged ({exc}); {where}; {fallback}"
 
-    @staticmethod
-    def _parse(raw: bytes) -> Design:
-        try:
-            record = json_limits.loads(raw)
-        except json_limits.JsonLimitError as exc:
-            raise ValueError(f"not JSON within limits: {exc}") from exc
-        if not isinstance(record, dict) or record.get("store") != STORE_ID:
-            raise ValueError(f"not a {STORE_ID} record")
-        obj = record.get("design")
-        if not isinstance(obj, dict):
-            raise ValueError("no design in the record")
-        try:
-            digest = _digest(obj)
-        except (TypeError, ValueError) as exc:
-            raise ValueError(f"design not canonicalisable: {exc}") from exc
-        if digest != record.get("sha256"):
-            raise ValueError("checksum mismatch")
+    # The design.
+
+    def save_design(self, design: Design) -> None:
+        self._write_record(self.design_path, STORE_ID, "design", design.to_dict(), accepted_at_unix=time.time())
+
+    def load_design(self) -> tuple[Design, str | None]:
+        """(design to run, warning or None): the stored design, or nominal if none or damaged."""
+        return self._load(self.design_path, self._parse, nominal_design(), "stored design", "running nominal")
+
+    @classmethod
+    def _parse(cls, raw: bytes) -> Design:
+        _, obj = cls._read_record(raw, STORE_ID, "design", "design")
         try:
             return design_from_dict(obj)
         except DesignError as exc:
@@ -147,49 +161,20 @@ class StateStore:
     def save_whegs(self, whegs: Morphology, source: str, now_unix: float | None = None) -> WhegsRecord:
         """Record ``whegs`` as fitted (atomically); the record written."""
         record = WhegsRecord(whegs, source, time.time() if now_unix is None else now_unix)
-        obj = whegs.to_dict()
-        data = {"store": WHEGS_STORE_ID, "sha256": _digest(obj), "confirmed_at_unix": record.confirmed_at_unix,
-                "source": source, "whegs": obj}
-        atomic_write(self.whegs_path, (json.dumps(data, indent=2, allow_nan=False) + "\n").encode("utf-8"))
+        self._write_record(self.whegs_path, WHEGS_STORE_ID, "whegs", whegs.to_dict(),
+                           confirmed_at_unix=record.confirmed_at_unix, source=source)
         return record
 
     def load_whegs(self) -> tuple[WhegsRecord | None, str | None]:
         """(the confirmed whegs or None, warning or None); None means the config's ``[whegs]`` hold."""
-        path = self.whegs_path
-        try:
-            raw = path.read_bytes()
-        except FileNotFoundError:
-            return None, None
-        except OSError as exc:
-            return None, f"installed-whegs record {path} unreadable ({exc.strerror or exc}); using the config's [whegs]"
-        try:
-            return self._parse_whegs(raw), None
-        except ValueError as exc:
-            kept = path.with_name(path.name + ".damaged")
-            try:
-                os.replace(path, kept)
-                where = f"kept as {kept}"
-            except OSError:
-                where = "left in place"
-            return None, f"installed-whegs record {path} is damaged ({exc}); {where}; using the config's [whegs]"
+        return self._load(self.whegs_path, self._parse_whegs, None, "installed-whegs record",
+                          "using the config's [whegs]")
 
-    @staticmethod
-    def _parse_whegs(raw: bytes) -> WhegsRecord:
-        try:
-            record = json_limits.loads(raw)
-        except json_limits.JsonLimitError as exc:
-            raise ValueError(f"not JSON within limits: {exc}") from exc
-        if not isinstance(record, dict) or record.get("store") != WHEGS_STORE_ID:
-            raise ValueError(f"not a {WHEGS_STORE_ID} record")
-        obj = record.get("whegs")
-        if not isinstance(obj, dict) or set(obj) != {p.name for p in MORPHOLOGY_PARAMETERS}:
+    @classmethod
+    def _parse_whegs(cls, raw: bytes) -> WhegsRecord:
+        record, obj = cls._read_record(raw, WHEGS_STORE_ID, "whegs", "whegs")
+        if set(obj) != {p.name for p in MORPHOLOGY_PARAMETERS}:
             raise ValueError("no whegs in the record")
-        try:
-            digest = _digest(obj)
-        except (TypeError, ValueError) as exc:
-            raise ValueError(f"whegs not canonicalisable: {exc}") from exc
-        if digest != record.get("sha256"):
-            raise ValueError("checksum mismatch")
         problems = []
         for p in MORPHOLOGY_PARAMETERS:
             value = obj[p.name]
