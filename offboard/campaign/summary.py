@@ -45,7 +45,8 @@ def seeds_section(result: CampaignResult) -> list[str]:
     lines += ["", "Own design best on its terrain, per seed:", ""]
     for terrain, (won, n) in own_wins(matrices).items():
         lines.append(f"- {terrain}: {won} of {n} seed(s)")
-    lines += ["", "| seed | studies' wall time |", "|---|---|"]
+    lines += ["", "| seed | trials' wall time (the engine's: without the nominal, the robust copies and worker "
+              "start-up) |", "|---|---|"]
     for seed, wall in seed_wall_times(result).items():
         lines.append(f"| {seed} | {'-' if wall is None else format_duration(wall)} |")
     lines += ["", f"Cross-evaluation (all seeds): {format_duration(result.crosseval_wall_s)} this session.", ""]
@@ -74,8 +75,9 @@ def write_summary_md(path: Path, result: CampaignResult, seeds: Mapping[str, Seq
     if config.seeds > 1:
         lines += seeds_section(result)
     lines += ["## The paper's table" + (" (median over seeds)" if config.seeds > 1 else ""), "",
-              "Per terrain, the best trial of the efficiency optimisation (EOP) and of the speed optimisation "
-              "(SOP), and the nominal MiniRHex on the same terrain and seed; the ratios are the EOP's efficiency "
+              "Per terrain, the design the efficiency optimisation (EOP) and the speed optimisation (SOP) "
+              "returned (the robust pick: `Studies` below gives its robust mean), as observed in its study, and "
+              "the nominal MiniRHex on the same terrain and seed; the ratios are the EOP's efficiency "
               "and the SOP's speed over the nominal's. \"(fell)\": that trial tipped past 60 deg (scored as "
               "measured). Also in `summary.csv`.", ""]
     lines += paper_table_markdown(result.rows)
