@@ -22,7 +22,7 @@ TICK_RATIOS = (0.125, 0.25, 0.5, 0.67, 0.8, 1.0, 1.25, 1.5, 2.0, 4.0, 8.0)
 METRIC_LABELS = {"efficiency_m_per_j": "efficiency (m/J)", "speed_mps": "speed (m/s)"}
 
 
-def heatmap_figure(matrix: CrossMatrix) -> Any:
+def heatmap_figure(matrix: CrossMatrix, averaged: str = "mean over seeds") -> Any:
     """The figure (not saved); its rectangles carry gids naming the cells they mark."""
     import matplotlib
 
@@ -77,7 +77,7 @@ def heatmap_figure(matrix: CrossMatrix) -> Any:
     label = METRIC_LABELS.get(matrix.metric, matrix.metric)
     won = len(matrix.specialised())
     owned = sum(1 for t in matrix.terrains if matrix.own_is_best(t) is not None)
-    ax.set_title(f"Cross-evaluation: {label}, mean over seeds\nown design best on {won} of {owned} terrain(s) "
+    ax.set_title(f"Cross-evaluation: {label}, {averaged}\nown design best on {won} of {owned} terrain(s) "
                  "(solid box: best on the terrain; dashed: its own design)", fontsize=9)
     bar = fig.colorbar(image, ax=ax, fraction=0.05, pad=0.03)
     # Fine ticks for a narrow range, powers of two for a wide one.
@@ -88,10 +88,10 @@ def heatmap_figure(matrix: CrossMatrix) -> Any:
     return fig
 
 
-def plot_heatmap(path: Path, matrix: CrossMatrix) -> Path:
+def plot_heatmap(path: Path, matrix: CrossMatrix, averaged: str = "mean over seeds") -> Path:
     import matplotlib.pyplot as plt
 
-    fig = heatmap_figure(matrix)
+    fig = heatmap_figure(matrix, averaged)
     fig.savefig(path)
     plt.close(fig)
     return path

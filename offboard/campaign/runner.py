@@ -276,7 +276,9 @@ def write_outputs(result: CampaignResult, seeds: Mapping[str, Sequence[int]]) ->
         outputs["summary_seeds_csv"] = write_seeds_csv(out / "summary_seeds.csv", result.seed_rows)
     outputs["crosseval_csv"], outputs["crosseval_matrix"] = write_matrix_csvs(
         out / "crosseval.csv", out / "crosseval_matrix.csv", result.matrix)
-    outputs["heatmap"] = plot_heatmap(out / "crosseval.png", result.matrix)
+    averaged = "mean over seeds" if result.config.seeds == 1 else \
+        f"median over {result.config.seeds} optimiser seeds of each cell's mean over its seeds"
+    outputs["heatmap"] = plot_heatmap(out / "crosseval.png", result.matrix, averaged)
     totals = session_totals(out)
     outputs["summary_md"] = write_summary_md(out / "summary.md", result, seeds, totals)
     machine = {
