@@ -229,13 +229,16 @@ CALIBRATION_GAITS = (
     Gait(2.2, 0.35, -25.0, 45.0),
     Gait(1.5, 0.45, -5.0, 30.0),
     Gait(2.8, 0.4, -15.0, 35.0),
+    Gait(1.0, 0.35, -10.0, 40.0),
+    Gait(2.5, 0.5, 0.0, 45.0),
 )
 
 
-def calibration_session(robot: SimRobot, gaits=CALIBRATION_GAITS, walk_s: float = 12.0,
+def calibration_session(robot: SimRobot, gaits=CALIBRATION_GAITS, walk_s: float = 10.0,
                         stand_s: float = 1.5) -> list[dict[str, Any]]:
     """What a field team does to log a calibration: for each gait, push it while standing, then a
-    trial of ``walk_s`` (walking from stand), then ``stand_s`` standing. Returns the trials' results."""
+    trial of ``walk_s`` (walking from stand), then ``stand_s`` standing. Returns the trials' results
+    (``rhex-codesign trial --json``'s, with the twin's ``distance_m``, as a tape would give it)."""
     client = robot.client
     morphology = robot.config.whegs
     results = []
@@ -245,7 +248,10 @@ def calibration_session(robot: SimRobot, gaits=CALIBRATION_GAITS, walk_s: float 
         robot.sleep(0.1)
         client.trial_start()
         robot.sleep(walk_s)
-        results.append(client.trial_stop())
+        result = client.trial_stop()
+        stop = robot.now()
+        result["distance_m"] = robot.distance(stop - float(result["duration_s"]), stop)
+        results.append(result)
         robot.sleep(stand_s)
         if robot.runtime.loop.fault is not None:
             # What a team does after a leg stalled going back to stand: clear it, stand again.

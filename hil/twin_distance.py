@@ -56,20 +56,31 @@ class PoseTrack:
         self._poses: deque[tuple[tuple[float, ...], tuple[float, ...]]] = deque(maxlen=self._times.maxlen)
         self._lock = threading.Lock()
         self._next_s = -math.inf
+        self._head: tuple[float, tuple, tuple] | None = None
 
-    def record(self, t_s: float, pos: Sequence[float], quat: Sequence[float], force: bool = False) -> None:
-        if t_s < self._next_s and not force:
-            return
+    def record(self, t_s: float, pos: Sequence[float], quat: Sequence[float]) -> None:
+        """The pose at ``t_s``: kept every ``sample_s``, and always as the latest (so a window may end now)."""
         with self._lock:
             if self._times and t_s <= self._times[-1]:
                 return
-            self._times.append(float(t_s))
-            self._poses.append((tuple(pos), tuple(quat)))
-        self._next_s = t_s + self.sample_s
+            self._head = (float(t_s), tuple(pos), tuple(quat))
+            if t_s >= self._next_s:
+                self._times.append(float(t_s))
+                self._poses.append((tuple(pos), tuple(quat)))
+                self._next_s = t_s + self.sample_s
+
+    def _snapshot(self) -> tuple[list[float], list]:
+        with self._lock:
+            times, poses = list(self._times), list(self._poses)
+            head = self._head
+        if head is not None and (not times or head[0] > times[-1]):
+            times.append(head[0])
+            poses.append((head[1], head[2]))
+        return times, poses
 
     def span(self) -> tuple[float, float] | None:
-        with self._lock:
-            return (self._times[0], self._times[-1]) if self._times else None
+        times, _ = self._snapshot()
+        return (times[0], times[-1]) if times else None
 
     def _pose_at(self, times: list[float], poses: list, t_s: float) -> tuple[list[float], list[list[float]]]:
         i = bisect.bisect_right(times, t_s)
@@ -91,8 +102,7 @@ class PoseTrack:
         """Progress, lateral drift and heading change between two moments of the bus's clock."""
         if not (math.isfinite(since_s) and math.isfinite(until_s)) or until_s < since_s:
             raise DistanceError(f"a window runs forward in time, not {since_s!r} .. {until_s!r}")
-        with self._lock:
-            times, poses = list(self._times), list(self._poses)
+        times, poses = self._snapshot()
         if not times:
             raise DistanceError("the twin has recorded no poses yet")
         p0, r0 = self._pose_at(times, poses, since_s)

@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from offboard.calibration import closed_form
-from offboard.calibration.replay import features, replay, timeseries_rms
+from offboard.calibration.replay import FEATURES_PER_SEGMENT, features, replay, timeseries_rms
 from offboard.calibration.segments import Segment, TickSeries
 from offboard.sim import materials
 from offboard.sim.materials import ParameterError, SimParameters
@@ -52,6 +52,15 @@ CLOSED_FORM_STEP = 1e-4
 REPLAY_STEP = 0.05
 #: The step of the replays' central differences for the uncertainties (relative).
 UNCERTAINTY_STEP = 0.1
+#: The relative change of every constant that shows the replays' chaotic noise (and no signal).
+NOISE_PROBE = 1e-3
+#: The smallest noise a feature is credited with (in its scaled units).
+NOISE_FLOOR = 0.05
+#: The replays' loss: robust to a replay taking another branch (a chaotic jump).
+REPLAY_LOSS = "cauchy"
+#: Replayed constants whose start is found by a coarse scan first, and the scan's ratios.
+SCANNED = ("ground_friction_scale",)
+SCAN_RATIOS = (0.6, 0.8, 1.0, 1.25, 1.6)
 UNIDENTIFIED_REL_SD = 0.25
 IDENTIFIED_REL_SD = 0.05
 RATIO_BOUNDS = (0.5, 2.0)
@@ -130,7 +139,7 @@ class ReplayModel:
             outs = [f.result() for f in fs]
             self.replays += len(fs)
             if any(o is None for o in outs):
-                vector = np.full(13 * len(self.segments), INVALID_RESIDUAL)
+                vector = np.full(FEATURES_PER_SEGMENT * len(self.segments), INVALID_RESIDUAL)
                 rms = {}
             else:
                 vector = np.concatenate([o[0] for o in outs])
@@ -240,7 +249,7 @@ def _rms(v: np.ndarray) -> float:
 
 def calibrate(segments: Sequence[Segment], series: Sequence[TickSeries], design: Design, terrain: str, *,
               names: Sequence[str] = DEFAULT_FIT, start: SimParameters = materials.NOMINAL, executor: object,
-              max_replay_evaluations: int = 8, jackknife: bool = True,
+              max_replay_evaluations: int = 6, jackknife: bool = True,
               progress: Callable[[str], None] = lambda line: None) -> FitResult:
     """Fit ``names`` to the logs (``segments`` to replay, ``series`` for the closed-form residuals)."""
     from scipy.optimize import least_squares
@@ -290,12 +299,26 @@ def calibrate(segments: Sequence[Segment], series: Sequence[TickSeries], design:
     solution, cf_fun = closed_form_stage("closed-form fit")
     replays = model.replays if model is not None else 0
 
-    def replay_stage(label: str, evaluations: int) -> None:
+    def replay_stage(label: str, evaluations: int, scan: bool = False) -> None:
         nonlocal replays
         stage = ReplayModel(segments, design, terrain, with_x(), tuple(rp_names), executor, lag)
         lo, hi = _box(rp_names, stage.base)
-        fit = least_squares(stage.fun, np.clip(np.ones(len(rp_names)), lo, hi), jac=stage.jac, bounds=(lo, hi),
-                            loss="soft_l1", f_scale=1.0, max_nfev=evaluations, x_scale=1.0)
+        x0 = np.ones(len(rp_names))
+        if scan and any(n in SCANNED for n in rp_names):
+            # The others first (the scanned ones held), then the scan from there.
+            free = [i for i, n in enumerate(rp_names) if n not in SCANNED]
+            if free:
+                sub = ReplayModel(segments, design, terrain, stage.base, tuple(rp_names[i] for i in free),
+                                  executor, lag)
+                slo, shi = _box(sub.names, sub.base)
+                first = least_squares(sub.fun, np.ones(len(free)), jac=sub.jac, bounds=(slo, shi), loss=REPLAY_LOSS,
+                                      f_scale=1.0, max_nfev=max(2, evaluations // 2), x_scale=1.0)
+                replays += sub.replays
+                for i, v in zip(free, first.x):
+                    x0[i] = float(v)
+            x0 = _scan_start(stage, x0, progress)
+        fit = least_squares(stage.fun, np.clip(x0, lo, hi), jac=stage.jac, bounds=(lo, hi),
+                            loss=REPLAY_LOSS, f_scale=1.0, max_nfev=evaluations, x_scale=1.0)
         for n, v in zip(rp_names, fit.x):
             x[n] *= float(v)
         replays += stage.replays
@@ -304,7 +327,8 @@ def calibrate(segments: Sequence[Segment], series: Sequence[TickSeries], design:
 
     can_replay = bool(rp_names) and model is not None
     if can_replay:
-        replay_stage("replays", max_replay_evaluations)
+        # Only a measured distance says much about the ground's friction on flat ground: scan for it then.
+        replay_stage("replays", max_replay_evaluations, scan=any(s.distance_m is not None for s in segments))
         if cf_names:
             solution, cf_fun = closed_form_stage("closed-form fit with the replayed constants")
     elif rp_names:
@@ -396,18 +420,20 @@ def _replay_uncertainty(segments, design, terrain, params, rp_names, cf_names, c
     """The replayed constants' relative errors at ``params``: (replay residual there, its RMS parts,
     the errors, replays used).
 
-    The replays' chaos puts noise of the residual's own size into every finite difference, which
-    inflates J^T J and would make any constant look well determined: the slopes are central
-    differences of ``UNCERTAINTY_STEP``, and the noise's expected share of J^T J (m s^2 / 2h^2 per
-    column, s the residual RMS, an upper bound on the noise) is taken off before inverting. The
-    closed-form constants' errors are carried through the replays' slopes as well.
+    The replays' chaos puts noise into every finite difference, which inflates J^T J and would make
+    any constant look well determined. So the noise is measured (a replay at constants moved by
+    ``NOISE_PROBE``, too little to change their averages but enough to change the trajectory), each
+    kind of feature is weighted by its own noise, the slopes are central differences of
+    ``UNCERTAINTY_STEP``, and the noise's expected share of J^T J (m / 2h^2 per column with unit
+    noise) is taken off before inverting. The closed-form constants' errors are carried through
+    the replays' slopes as well.
     """
     cols = tuple(rp_names) + tuple(cf_names)
     model = ReplayModel(segments, design, terrain, params, cols, executor, lag)
     k = len(rp_names)
     h = UNCERTAINTY_STEP
     ones = np.ones(len(cols))
-    points = [ones]
+    points = [ones, ones * (1.0 + NOISE_PROBE)]
     for i in range(len(cols)):
         for sign in ((1.0, -1.0) if i < k else (1.0,)):
             xp = ones.copy()
@@ -415,8 +441,9 @@ def _replay_uncertainty(segments, design, terrain, params, rp_names, cf_names, c
             points.append(xp)
     values = [v for v, _ in model.many(points)]
     r0, rms0 = model.many([ones])[0]
+    weights = _noise_weights(values[1] - r0, segments)
     columns = []
-    j = 1
+    j = 2
     for i in range(len(cols)):
         if i < k:
             columns.append((values[j] - values[j + 1]) / (2.0 * h))
@@ -424,12 +451,14 @@ def _replay_uncertainty(segments, design, terrain, params, rp_names, cf_names, c
         else:
             columns.append((values[j] - r0) / REPLAY_STEP)
             j += 1
-    J = np.column_stack(columns)
-    m = len(r0)
-    s2 = float(r0 @ r0) / max(1, m - k)
+    J = np.column_stack(columns) * weights[:, None]
+    rw = r0 * weights
+    m = int(np.count_nonzero(weights))
+    # Unit noise after weighting; a misfit beyond it (the model not the robot) widens the errors.
+    s2 = max(1.0, float(rw @ rw) / max(1, m - k))
     Jr = J[:, :k]
     raw = Jr.T @ Jr
-    info = raw - np.eye(k) * (m * s2 / (2.0 * h * h))
+    info = raw - np.eye(k) * (m / (2.0 * h * h))
     # A constant whose slope is no larger than the noise says nothing: drop it (its error is
     # unbounded) and invert what is left, until the rest is positive definite.
     keep = list(range(k))
@@ -442,11 +471,73 @@ def _replay_uncertainty(segments, design, terrain, params, rp_names, cf_names, c
         worst = min(keep, key=lambda i: info[i, i] / max(raw[i, i], 1e-300))
         keep.remove(worst)
     own = np.array([math.sqrt(max(0.0, s2 * inv[i, i])) if i in keep else math.inf for i in range(k)])
+    # The chaos is heavy-tailed (now and then a replay takes another branch): how much the solution
+    # moves when one walk is left out, on the linearised model, bounds the errors from below.
+    own = np.maximum(own, _segment_jackknife(Jr, rw, len(segments)))
     if cf_names and keep:
         gain = inv @ Jr.T @ J[:, k:]
         sd = np.array([min(v, 1.0) for v in cf_sd])
         own = np.sqrt(own ** 2 + np.clip(np.diag(gain @ np.diag(sd ** 2) @ gain.T), 0.0, None))
     return r0, rms0, own, model.replays
+
+
+def _robust_cost(r: np.ndarray) -> float:
+    """``least_squares``'s cauchy cost with f_scale 1."""
+    return float(np.sum(np.log1p(r * r)))
+
+
+def _scan_start(model: ReplayModel, x0: np.ndarray, progress: Callable[[str], None]) -> np.ndarray:
+    """A start for the replayed constants that only scatter shows (``SCANNED``): the best of a coarse
+    scan, since a replay that takes another branch now and then makes their cost multimodal."""
+    x = x0.copy()
+    for i, name in enumerate(model.names):
+        if name not in SCANNED:
+            continue
+        lo, hi = bounds_for(name, getattr(model.base, name))
+        points = []
+        for ratio in SCAN_RATIOS:
+            xp = x.copy()
+            xp[i] = min(hi, max(lo, ratio))
+            points.append(xp)
+        costs = [_robust_cost(v) for v, _ in model.many(points)]
+        best = int(np.argmin(costs))
+        x = points[best]
+        progress(f"calibrate: {name} scanned at {', '.join(f'{r:g}' for r in SCAN_RATIOS)} x start: "
+                 f"best {SCAN_RATIOS[best]:g}")
+    return x
+
+
+def _noise_weights(delta: np.ndarray, segments: Sequence[Segment]) -> np.ndarray:
+    """Per feature, one over its noise: each kind (commands, tracking errors, power, distance) has
+    the RMS of its change under the noise probe over sqrt(2); a distance not measured weighs 0."""
+    n = FEATURES_PER_SEGMENT
+    kinds = {"command": range(0, 6), "tracking": range(6, 12), "power": range(12, 13), "distance": range(13, 14)}
+    weights = np.zeros(len(delta))
+    for name, cols in kinds.items():
+        rows = [s * n + c for s in range(len(segments)) for c in cols
+                if name != "distance" or segments[s].distance_m is not None]
+        if not rows:
+            continue
+        sigma = max(float(np.sqrt(np.mean(delta[rows] ** 2) / 2.0)), NOISE_FLOOR)
+        weights[rows] = 1.0 / sigma
+    return weights
+
+
+def _segment_jackknife(J: np.ndarray, r: np.ndarray, n_segments: int) -> np.ndarray:
+    """Jackknife errors of the linearised least-squares step over the segments (their rows)."""
+    k = J.shape[1]
+    if n_segments < 3 or k == 0:
+        return np.zeros(k)
+    rows = FEATURES_PER_SEGMENT
+    steps = []
+    for leave in range(n_segments):
+        keep = np.ones(len(r), dtype=bool)
+        keep[leave * rows:(leave + 1) * rows] = False
+        step, *_ = np.linalg.lstsq(J[keep], -r[keep], rcond=None)
+        steps.append(step)
+    steps = np.array(steps)
+    n = len(steps)
+    return np.sqrt((n - 1) / n * np.sum((steps - steps.mean(axis=0)) ** 2, axis=0))
 
 
 def _jackknife(series: Sequence[TickSeries], base: SimParameters, names: Sequence[str], lag: int) -> np.ndarray | None:

@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from offboard.calibration.segments import Segment
+from offboard.sim import scoring
 from offboard.sim.materials import SimParameters
 from offboard.sim.plant import RobotPlant
 from offboard.sim.trial import SETTLE_S, sensor_readings
@@ -40,7 +41,9 @@ from shared.xl320_units import leg_to_servo_angle, servo_to_leg_angle
 #: What one unit of residual is: about the noise of each signal after window averaging.
 SCALES = {"angle_rad": 0.02, "command": 0.02, "power_w": 0.15}
 #: What one unit of a steady-walking average is (about its chaotic spread between replays).
-FEATURE_SCALES = {"command": 0.01, "tracking_rad": 0.005, "power_w": 0.05}
+FEATURE_SCALES = {"command": 0.01, "tracking_rad": 0.005, "power_w": 0.05, "distance_m": 0.01}
+#: Feature residuals per segment (six commands, six tracking errors, power, distance).
+FEATURES_PER_SEGMENT = 14
 #: Steady walking begins this long after the start-up ramp.
 STEADY_AFTER_RAMP_S = 0.5
 DEFAULT_WINDOW_TICKS = 10
@@ -60,6 +63,7 @@ class ReplayResult:
     power_w: np.ndarray        # (N,) mean supply power over the hold after the tick
     target_rad: np.ndarray     # (N, 6)
     fell: bool
+    progress_m: float = math.nan   # forward progress from the walk's start to its end (scoring's distance)
 
 
 def replay(segment: Segment, design: Design, terrain: str, params: SimParameters, seed: int = 0,
@@ -75,6 +79,7 @@ def replay(segment: Segment, design: Design, terrain: str, params: SimParameters
     start_readings = [s if a is None else leg_to_servo_angle(a, m.mirror_sign, m.zero_offset_rad)
                       for a, s, m in zip(first, sensed, mounts)]
     controller.start_walking(0.0, start_readings)
+    pos0, rot0 = plant.body_pose_matrix()
     times = segment.t_s
     n = len(times)
     measured = np.full((n, 6), np.nan)
@@ -101,8 +106,9 @@ def replay(segment: Segment, design: Design, terrain: str, params: SimParameters
         e0 = plant.electrical_energy_j
         plant.advance(steps * h, ratios)
         power[k] = (plant.electrical_energy_j - e0) / (steps * h)
-    metrics_tilt = math.degrees(plant.max_tilt_rad)
-    return ReplayResult(measured, command, power, target, metrics_tilt > 60.0)
+    pos1, rot1 = plant.body_pose_matrix()
+    progress = scoring.relative_pose(pos0, rot0, pos1, rot1)[0][0]
+    return ReplayResult(measured, command, power, target, math.degrees(plant.max_tilt_rad) > 60.0, progress)
 
 
 def stand_at(plant: RobotPlant, controller: RobotController, leg_rad: list[float],
@@ -164,7 +170,8 @@ def steady_mask(segment: Segment, settings: ControllerSettings = DEFAULT_SETTING
 
 
 def features(segment: Segment, result: ReplayResult, settings: ControllerSettings = DEFAULT_SETTINGS) -> np.ndarray:
-    """Replay minus log of the steady-walking averages (see the module docstring), scaled: 13 numbers."""
+    """Replay minus log of the steady-walking averages (see the module docstring), and of the trial's
+    distance when it was measured (0 otherwise), scaled: ``FEATURES_PER_SEGMENT`` numbers."""
     steady = steady_mask(segment, settings)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
@@ -175,7 +182,8 @@ def features(segment: Segment, result: ReplayResult, settings: ControllerSetting
         tracking = (np.sqrt(np.nanmean(sim_err ** 2, axis=0))
                     - np.sqrt(np.nanmean(log_err ** 2, axis=0))) / FEATURE_SCALES["tracking_rad"]
         power = (np.nanmean(result.power_w[steady]) - np.nanmean(segment.power_w[steady])) / FEATURE_SCALES["power_w"]
-    return np.nan_to_num(np.concatenate([command, tracking, [power]]), nan=0.0)
+    distance = 0.0 if segment.distance_m is None else (result.progress_m - segment.distance_m) / FEATURE_SCALES["distance_m"]
+    return np.nan_to_num(np.concatenate([command, tracking, [power, distance]]), nan=0.0)
 
 
 def timeseries_rms(segment: Segment, result: ReplayResult, lag_ticks: int = POWER_LAG_TICKS,

@@ -15,8 +15,8 @@ line, so a walk that crosses a file rotation (every trial start rotates) is one 
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -54,6 +54,9 @@ class Segment:
     voltage_v: float               # mean supply voltage over the segment
     zero_offsets_rad: tuple[float, ...] = field(default=(DEFAULT_ZERO_OFFSET_RAD,) * 6)
     trial_id: int | None = None
+    #: How far the robot walked in this trial, measured outside the robot (tape, tracker); None: not known.
+    #: A segment with a distance covers its whole trial.
+    distance_m: float | None = None
 
     @property
     def duration_s(self) -> float:
@@ -67,8 +70,9 @@ class Segment:
         g = self.gait
         trial = f" trial {self.trial_id}" if self.trial_id is not None else ""
         switches = f", {len(self.requests)} gait switch(es)" if self.requests else ""
+        distance = f", {self.distance_m:.3f} m walked" if self.distance_m is not None else ""
         return (f"{self.source}{trial} at {self.start_s:.1f} s: {self.duration_s:.1f} s of period {g.period_s:g} s, "
-                f"duty {g.duty_factor:g}, arc {g.slow_start_deg:g}..{g.slow_end_deg:g} deg{switches}")
+                f"duty {g.duty_factor:g}, arc {g.slow_start_deg:g}..{g.slow_end_deg:g} deg{switches}{distance}")
 
 
 @dataclass(frozen=True)
@@ -184,8 +188,14 @@ def _trial_at(events: Sequence[dict], t_s: float) -> int | None:
     return trial
 
 
-def session_segments(session: LoggedSession, segment_s: float = DEFAULT_SEGMENT_S) -> list[Segment]:
-    """Every walk from standing in the session, cut to at most ``segment_s``."""
+def _trial_stops(events: Sequence[dict]) -> dict[int, float]:
+    return {e["trial_id"]: float(e["t_s"]) for e in events if e["kind"] == "trial_stop" and isinstance(e.get("trial_id"), int)}
+
+
+def session_segments(session: LoggedSession, segment_s: float = DEFAULT_SEGMENT_S,
+                     distances: Mapping[int, float] | None = None) -> list[Segment]:
+    """Every walk from standing in the session, cut to at most ``segment_s``; a trial whose distance
+    is in ``distances`` is kept whole (to its trial stop), with that distance."""
     log = session.log
     ticks = log.ticks
     if not ticks:
@@ -198,6 +208,8 @@ def session_segments(session: LoggedSession, segment_s: float = DEFAULT_SEGMENT_
     source = ", ".join(p.name for p in session.paths) if len(session.paths) <= 2 else \
         f"{session.paths[0].name} .. {session.paths[-1].name}"
     out = []
+    stops = _trial_stops(log.events)
+    distances = distances or {}
     i = 1
     n = len(ticks)
     while i < n:
@@ -208,16 +220,24 @@ def session_segments(session: LoggedSession, segment_s: float = DEFAULT_SEGMENT_
         while k > 0 and ticks[k - 1].mode == "stand":
             k -= 1
         stood = times[i] - times[k]
+        trial = _trial_at(log.events, times[i])
+        whole = trial is not None and trial in distances and trial in stops
+        limit = stops[trial] - times[i] if whole else segment_s
         j = i
         while j + 1 < n and ticks[j + 1].mode == "walk" and not ticks[j + 1].fault \
-                and times[j + 1] - times[i] <= segment_s and times[j + 1] - times[j] < 4 * period:
+                and times[j + 1] - times[i] <= limit and times[j + 1] - times[j] < 4 * period:
             j += 1
+        if whole and stops[trial] - times[j] > 2 * period:
+            whole = False  # the walk did not last the trial (a fault): its distance is not this walk's
         start = times[i]
         if stood >= MIN_STAND_S and times[j] - start >= MIN_SEGMENT_S:
             gait = _gait_at(log.events, start)
             if gait is not None:
-                out.append(_segment(session, source, ticks[i:j + 1], times[i:j + 1], gait, power_t, power_w,
-                                    power_v, log.events))
+                segment = _segment(session, source, ticks[i:j + 1], times[i:j + 1], gait, power_t, power_w,
+                                   power_v, log.events)
+                if whole:
+                    segment = replace(segment, distance_m=float(distances[trial]))
+                out.append(segment)
         i = j + 1
     return out
 
@@ -244,14 +264,15 @@ def _segment(session, source, ticks, times, gait, power_t, power_w, power_v, eve
 
 
 def load_segments(paths: Sequence[str | Path], segment_s: float = DEFAULT_SEGMENT_S,
-                  max_segments: int | None = None) -> tuple[list[Segment], list[LoggedSession]]:
+                  max_segments: int | None = None,
+                  distances: Mapping[int, float] | None = None) -> tuple[list[Segment], list[LoggedSession]]:
     """The walks of every log (``SegmentError`` when there are none with power readings); with
     ``max_segments`` an evenly spread choice of them, the longest gaits' variety kept by order."""
     try:
         sessions = read_sessions(paths)
     except LogReadError as exc:
         raise SegmentError(str(exc)) from exc
-    segments = [s for session in sessions for s in session_segments(session, segment_s)]
+    segments = [s for session in sessions for s in session_segments(session, segment_s, distances)]
     if not segments:
         raise SegmentError("the logs hold no walk that starts from standing (walk with rhex-codesign trial from "
                            f"stand, at least {MIN_SEGMENT_S:g} s each)")
@@ -267,3 +288,48 @@ def load_segments(paths: Sequence[str | Path], segment_s: float = DEFAULT_SEGMEN
 def gait_from_dict(obj: dict) -> Gait:
     """A logged gait, checked as a design's gait is."""
     return design_from_dict({"schema": SCHEMA_ID, "gait": obj}).gait
+
+
+def read_distances(path: str | Path) -> dict[int, float]:
+    """Measured trial distances: a JSON object of trial id to metres, or JSON lines each with a
+    ``trial_id`` and a ``distance_m`` (at the top or under ``metrics``: ``rhex-codesign trial --json``
+    output, a refinement's ``trials.jsonl``). ``SegmentError`` naming the line otherwise."""
+    import json
+
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise SegmentError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    out: dict[int, float] = {}
+
+    def put(trial, metres, where: str) -> None:
+        if isinstance(trial, str) and trial.isdigit():
+            trial = int(trial)
+        if isinstance(trial, bool) or not isinstance(trial, int):
+            raise SegmentError(f"{where}: a trial id is a whole number, got {trial!r}")
+        if isinstance(metres, bool) or not isinstance(metres, (int, float)) or not math.isfinite(metres):
+            raise SegmentError(f"{where}: distance_m must be a number of metres, got {metres!r}")
+        out[trial] = float(metres)
+
+    try:
+        whole = json.loads(text)
+    except ValueError:
+        whole = None
+    if isinstance(whole, dict) and "trial_id" not in whole:
+        for key, value in whole.items():
+            put(key, value, f"{path}: {key}")
+        return out
+    lines = [whole] if isinstance(whole, dict) else [line for line in text.splitlines() if line.strip()]
+    for number, line in enumerate(lines, 1):
+        try:
+            obj = json.loads(line) if isinstance(line, str) else line
+        except ValueError:
+            raise SegmentError(f"{path}:{number}: not JSON") from None
+        if not isinstance(obj, dict):
+            raise SegmentError(f"{path}:{number}: expected an object with trial_id and distance_m")
+        inner = obj.get("metrics") if isinstance(obj.get("metrics"), dict) else obj
+        if inner.get("distance_m") is None:
+            continue  # a trial without a measured distance (e.g. a failed one)
+        put(inner.get("trial_id"), inner.get("distance_m"), f"{path}:{number}")
+    return out

@@ -35,6 +35,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--terrain", type=terrain_arg, default="flat", metavar="TERRAIN",
                    help="what it walked on (default flat)")
     p.add_argument("--out", required=True, metavar="calibration.json", help="the calibration file to write")
+    p.add_argument("--distances", default=None, metavar="FILE",
+                   help="measured trial distances (tape or tracker): a JSON object of trial id to metres, or "
+                        "JSON lines with trial_id and distance_m (rhex-codesign trial --json output, a refinement's "
+                        "trials.jsonl); those trials are replayed whole and the ground's friction can be fitted "
+                        "(the robot's own logs do not see it on flat ground)")
     p.add_argument("--plot", default=None, metavar="FILE.png", help="the fit's figure (default: next to --out)")
     p.add_argument("--fit", nargs="+", default=None, metavar="NAME",
                    help="constants to fit (default: stall_torque_nm no_load_speed_rad_s stall_current_a "
@@ -72,7 +77,7 @@ def run(args: argparse.Namespace) -> int:
     from offboard.calibration import fit as fitting
     from offboard.calibration.file import calibration_arg, calibration_document, to_json, write_calibration
     from offboard.calibration.report import plot_fit, report_text
-    from offboard.calibration.segments import SegmentError, load_segments, session_series
+    from offboard.calibration.segments import SegmentError, load_segments, read_distances, session_series
     from offboard.opt.executors import open_executor
     from offboard.sim import materials
     from offboard.telemetry.reader import LogReadError
@@ -92,7 +97,8 @@ def run(args: argparse.Namespace) -> int:
         raise CliError(f"--fit: {exc}") from None
     files = _log_files(args.logs)
     try:
-        segments, sessions = load_segments(files, args.segment_s, args.max_segments)
+        distances = read_distances(args.distances) if args.distances else None
+        segments, sessions = load_segments(files, args.segment_s, args.max_segments, distances)
     except (SegmentError, LogReadError) as exc:
         raise CliError(str(exc)) from None
     series = [session_series(s) for s in sessions]
@@ -108,7 +114,8 @@ def run(args: argparse.Namespace) -> int:
         design.to_dict(), args.terrain,
         {"power_lag_ticks": result.power_lag_ticks, "logged_s": result.logged_s, "replayed_s": result.replayed_s,
          "wall_s": result.wall_s, "replays": result.replays, "segments": result.segments,
-         "start": start.source if start else "the simulator's defaults"}, result.notes)
+         "start": start.source if start else "the simulator's defaults",
+         "distances": {str(s.trial_id): s.distance_m for s in segments if s.distance_m is not None}}, result.notes)
     try:
         write_calibration(out, document)
     except OSError as exc:
