@@ -52,17 +52,26 @@ class Calibration:
     source: str = ""
 
     def summary(self) -> dict[str, Any]:
-        """What a run records about its calibration (best.json's meta, reports, run files)."""
+        """What a run records about its calibration (run files, reports; ``meta`` goes into best.json):
+        the parameters, the provenance's essentials and a one-line description."""
         prov = self.provenance
-        return {"file": self.source, "date": prov.get("date"), "terrain": prov.get("terrain"),
-                "logs": [entry.get("name") for entry in prov.get("logs", []) if isinstance(entry, Mapping)],
-                "log_sha256": [entry.get("sha256") for entry in prov.get("logs", []) if isinstance(entry, Mapping)],
-                "design": (prov.get("design") or {}).get("morphology") if isinstance(prov.get("design"), Mapping)
-                else None,
-                "software": prov.get("software"),
-                "fitted": {name: {"after": f.get("after"), "status": f.get("status")}
-                           for name, f in self.fitted.items() if isinstance(f, Mapping)},
-                "parameters": self.params.to_dict()}
+        return {"parameters": self.params.to_dict(), "date": prov.get("date"), "terrain": prov.get("terrain"),
+                "logs": [{"name": e.get("name"), "sha256": e.get("sha256")} for e in prov.get("logs", [])
+                         if isinstance(e, Mapping)],
+                "design_morphology": (prov.get("design") or {}).get("morphology")
+                if isinstance(prov.get("design"), Mapping) else None,
+                "software": prov.get("software"), "meta": self.meta(), "description": self.describe()}
+
+    def meta(self) -> dict[str, Any]:
+        """A compact record for a design file's ``meta`` (which a push carries: at most 4 kB)."""
+        prov = self.provenance
+        digests = "".join(str(entry.get("sha256", "")) for entry in prov.get("logs", []) if isinstance(entry, Mapping))
+        return {"file": Path(self.source).name if self.source else None, "date": prov.get("date"),
+                "terrain": prov.get("terrain"), "log_files": len(prov.get("logs") or []),
+                "logs_sha256": hashlib.sha256(digests.encode()).hexdigest()[:16],
+                "fitted": {name: round(float(f["after"]), 6) for name, f in self.fitted.items()
+                           if isinstance(f, Mapping) and f.get("status") in ("identified", "weakly identified")
+                           and isinstance(f.get("after"), (int, float))}}
 
     def describe(self) -> str:
         prov = self.provenance
@@ -70,7 +79,8 @@ class Calibration:
         changed = [f"{n} {f.get('before'):.4g} -> {f.get('after'):.4g}" for n, f in self.fitted.items()
                    if isinstance(f, Mapping) and f.get("status") in ("identified", "weakly identified")
                    and isinstance(f.get("before"), (int, float)) and isinstance(f.get("after"), (int, float))]
-        return (f"calibration {self.source or '(unnamed)'} from {len(logs)} log file(s) on {prov.get('terrain')}, "
+        name = Path(self.source).name if self.source else "(unnamed)"
+        return (f"calibration {name} from {len(logs)} log file(s) on {prov.get('terrain')}, "
                 f"{prov.get('date')}" + (f": {'; '.join(changed)}" if changed else ""))
 
 
@@ -147,7 +157,7 @@ def load_calibration(path: str | Path) -> Calibration:
 
         obj = json_limits.loads(text)
     except ValueError as exc:
-        raise CalibrationFileError(f"{path}: not JSON: {exc}") from None
+        raise CalibrationFileError(f"{path}: {exc}") from None
     return calibration_from_dict(obj, str(path))
 
 
@@ -165,3 +175,10 @@ def calibration_arg(path: str | None) -> Calibration | None:
 
 def to_json(document: Mapping[str, Any]) -> str:
     return json.dumps(document, indent=2, allow_nan=False)
+
+
+def params_of(summary: Mapping[str, Any] | None) -> SimParameters | None:
+    """The parameters a run's recorded calibration (``Calibration.summary()``) simulates with."""
+    if not summary:
+        return None
+    return SimParameters.from_dict(summary["parameters"])

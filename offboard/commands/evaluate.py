@@ -27,6 +27,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "mechanical (positive tau x omega) or paper (signed tau x omega) (default: electrical)")
     p.add_argument("--seed", type=non_negative_int, default=0, help="terrain seed (rough); same seed, same metrics (default: 0)")
     p.add_argument("--indent", type=int_range(0, 16), default=None, help="pretty-print the JSON with this indent")
+    p.add_argument("--calibration", default=None, metavar="FILE",
+                   help="simulate with the constants of a calibration file (rhex-codesign calibrate); its "
+                        "provenance is in the output's calibration field")
     p.set_defaults(func=run)
 
 
@@ -54,13 +57,19 @@ def run(args: argparse.Namespace) -> int:
 
     if args.duration > MAX_DURATION_S:
         raise CliError(f"--duration {args.duration:g} s is longer than the {MAX_DURATION_S:g} s a trial may run")
+    from offboard.calibration.file import calibration_arg
+
     design = read_design_arg(args.design, require_morphology=True)
+    calibration = calibration_arg(args.calibration)
     try:
-        metrics = evaluate(design, args.terrain, args.duration, args.seed, args.power_model)
+        metrics = evaluate(design, args.terrain, args.duration, args.seed, args.power_model,
+                           params=calibration.params if calibration else None)
     except SimulationError as exc:
         raise CliError(f"the simulation of this design became unstable: {exc}", exit_code=1) from exc
     except TerrainError as exc:  # a heightmap whose file cannot be read as one
         raise CliError(str(exc)) from exc
+    if calibration is not None:
+        metrics["calibration"] = calibration.meta()
     print(json.dumps(_finite(metrics), indent=args.indent, allow_nan=False))
     return 0
 

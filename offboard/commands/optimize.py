@@ -62,6 +62,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--evaluator", default=None, metavar="MODULE:FUNCTION",
                    help="trial function (default offboard.sim.trial:evaluate); e.g. "
                         "offboard.opt.synthetic:hartmann_trial for a fast dry run")
+    p.add_argument("--calibration", default=None, metavar="FILE",
+                   help="simulate with the constants of a calibration file (rhex-codesign calibrate); recorded in "
+                        "run.json, best.json's meta and the report (a resume must use the same one)")
     p.add_argument("--no-export", action="store_true", help="skip the MJCF scene and the STL whegs")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     p.set_defaults(func=run_optimize)
@@ -91,6 +94,7 @@ def _out_dir(args: argparse.Namespace, method: str, objective: str, terrain: str
 
 
 def run_optimize(args: argparse.Namespace) -> int:
+    from offboard.calibration.file import calibration_arg
     from offboard.opt.errors import OptimiseError
     from offboard.opt.study import StudyConfig, require_success, resume_config, run_study
 
@@ -98,6 +102,9 @@ def run_optimize(args: argparse.Namespace) -> int:
              "seed": args.seed, "duration_s": args.duration, "power_model": args.power_model,
              "evaluator": args.evaluator, "max_torque_fraction": args.max_torque_fraction,
              "robust_top_k": args.robust_top, "robust_copies": args.robust_copies}
+    calibration = calibration_arg(args.calibration)
+    if calibration is not None:
+        given["calibration"] = calibration.summary()
     try:
         if args.resume:
             out = _out_dir(args, "", "", "", 0)

@@ -52,7 +52,7 @@ RUN_FILE = "run.json"
 LOG_FILE = "trials.jsonl"
 #: Settings that define a run: a resumed run must agree on all of them.
 IDENTITY = ("terrain", "objective", "method", "seed", "duration_s", "power_model", "evaluator", "n_init",
-            "max_torque_fraction")
+            "max_torque_fraction", "calibration")
 
 
 @dataclass(frozen=True)
@@ -71,6 +71,9 @@ class StudyConfig:
     #: Robust selection (``robust``): candidates re-evaluated, jittered copies of each (0: off).
     robust_top_k: int = RobustSettings.top_k
     robust_copies: int = RobustSettings.copies
+    #: The simulator's constants from a calibration (``offboard.calibration.file.Calibration.summary()``:
+    #: its parameters and provenance); None: the defaults.
+    calibration: Mapping[str, Any] | None = field(default=None, hash=False)
 
     def __post_init__(self) -> None:
         try:
@@ -97,8 +100,13 @@ class StudyConfig:
         return get_objective(self.objective, self.max_torque_fraction)
 
     def trial_kwargs(self) -> dict[str, Any]:
-        return {"terrain": self.terrain, "duration_s": self.duration_s, "seed": self.seed,
-                "power_model": self.power_model}
+        kwargs = {"terrain": self.terrain, "duration_s": self.duration_s, "seed": self.seed,
+                  "power_model": self.power_model}
+        if self.calibration:
+            from offboard.calibration.file import params_of
+
+            kwargs["params"] = params_of(self.calibration)
+        return kwargs
 
     def to_dict(self) -> dict[str, Any]:
         return {"schema": RUN_SCHEMA, **asdict(self)}
@@ -176,7 +184,7 @@ def prepare(out_dir: str | Path, config: StudyConfig, resume: bool) -> StudyConf
     out = Path(out_dir)
     if resume:
         saved = read_config(out)
-        clashes = [f"{k}: the run has {getattr(saved, k)!r}, asked {getattr(config, k)!r}"
+        clashes = [f"{k}: the run has {_shown(k, getattr(saved, k))}, asked {_shown(k, getattr(config, k))}"
                    for k in IDENTITY if getattr(saved, k) != getattr(config, k)]
         if clashes:
             raise ResumeError(f"{out}: cannot resume with other settings ({'; '.join(clashes)})")
@@ -185,6 +193,12 @@ def prepare(out_dir: str | Path, config: StudyConfig, resume: bool) -> StudyConf
     out.mkdir(parents=True, exist_ok=True)
     write_json_atomic(out / RUN_FILE, config.to_dict())
     return config
+
+
+def _shown(key: str, value: Any) -> str:
+    if key == "calibration":
+        return repr(value.get("description")) if isinstance(value, Mapping) else "no calibration"
+    return repr(value)
 
 
 def resume_config(out_dir: str | Path, **overrides: Any) -> StudyConfig:
@@ -215,6 +229,8 @@ def design_of(record: TrialRecord, config: StudyConfig, role: str, robust: Robus
         "evaluator": config.evaluator,
         "predicted": json_safe(record.metrics),
     }
+    if config.calibration:
+        meta["calibration"] = config.calibration.get("meta")
     candidate = robust.of_trial(record.index) if robust is not None else None
     if candidate is not None:
         meta["robust"] = {"mean": candidate.mean, "std": candidate.std, "min": candidate.minimum,
@@ -225,7 +241,10 @@ def design_of(record: TrialRecord, config: StudyConfig, role: str, robust: Robus
 
 def nominal_settings(config: StudyConfig) -> dict[str, Any]:
     """What the nominal trial of a run depends on: the key of its cache in ``nominal.json``."""
-    return {k: getattr(config, k) for k in ("terrain", "seed", "duration_s", "power_model", "evaluator")}
+    key = {k: getattr(config, k) for k in ("terrain", "seed", "duration_s", "power_model", "evaluator")}
+    if config.calibration:
+        key["calibration"] = config.calibration.get("parameters")
+    return key
 
 
 def evaluate_nominal(out: Path, config: StudyConfig, handle: ExecutorHandle,
@@ -340,6 +359,8 @@ def write_outputs(out: Path, config: StudyConfig, records: Sequence[TrialRecord]
     outputs: dict[str, Path] = {"trials": out / LOG_FILE}
     best = chosen_record(records, objective, robust)
     notes: list[str] = []
+    if config.calibration:
+        notes.append(f"simulated with {config.calibration.get('description') or 'a calibration'}")
     if best is not None:
         role = "knee of the front" if objective.is_multi else ("robust best design" if robust else "best design")
         best_design = design_of(best, config, role, robust)
