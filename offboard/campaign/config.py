@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import importlib
 from collections.abc import Mapping
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -33,7 +33,7 @@ DEFAULT_TERRAINS = ("flat", "rough", "stairs", "ramp")
 OBJECTIVES = ("efficiency", "speed")
 ROLE_OF_OBJECTIVE = {"efficiency": "eop", "speed": "sop"}
 DEFAULT_CROSS_SEEDS = 3
-IDENTITY = ("terrains", "objectives", "method", "seed", "duration_s", "power_model", "evaluator")
+IDENTITY = ("terrains", "objectives", "method", "seed", "duration_s", "power_model", "evaluator", "calibration")
 
 
 @dataclass(frozen=True)
@@ -84,6 +84,8 @@ class CampaignConfig:
     #: Robust selection of every study (``offboard.opt.robust``): candidates and jittered copies each.
     robust_top_k: int = StudyConfig.robust_top_k
     robust_copies: int = StudyConfig.robust_copies
+    #: The simulator's constants from a calibration (``Calibration.summary()``), for every study and cell.
+    calibration: Mapping[str, Any] | None = field(default=None, hash=False)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "terrains", tuple(self.terrains))
@@ -113,7 +115,8 @@ class CampaignConfig:
         return StudyConfig(terrain=terrain, objective=objective, method=self.method, trials=self.trials,
                            seed=self.seed if seed is None else seed, duration_s=self.duration_s,
                            power_model=self.power_model, evaluator=self.evaluator,
-                           robust_top_k=self.robust_top_k, robust_copies=self.robust_copies)
+                           robust_top_k=self.robust_top_k, robust_copies=self.robust_copies,
+                           calibration=self.calibration)
 
     @property
     def study_seeds(self) -> tuple[int, ...]:
@@ -131,7 +134,12 @@ class CampaignConfig:
         return "efficiency" if "efficiency" in self.objectives else self.objectives[0]
 
     def trial_kwargs(self, terrain: str, seed: int) -> dict[str, Any]:
-        return {"terrain": terrain, "duration_s": self.duration_s, "seed": seed, "power_model": self.power_model}
+        kwargs = {"terrain": terrain, "duration_s": self.duration_s, "seed": seed, "power_model": self.power_model}
+        if self.calibration:
+            from offboard.calibration.file import params_of
+
+            kwargs["params"] = params_of(self.calibration)
+        return kwargs
 
     def to_dict(self) -> dict[str, Any]:
         out = asdict(self)
@@ -206,6 +214,8 @@ def resume_settings(out_dir: str | Path, **given: Any) -> CampaignConfig:
 
 
 def _show(value: Any) -> str:
+    if isinstance(value, Mapping):  # a calibration
+        return repr(value.get("description"))
     return " ".join(value) if isinstance(value, tuple) else repr(value)
 
 

@@ -63,6 +63,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--evaluator", default=None, metavar="MODULE:FUNCTION",
                    help="trial function (default offboard.sim.trial:evaluate); "
                         "offboard.campaign.synthetic:terrain_trial for a fast dry run")
+    p.add_argument("--calibration", default=None, metavar="FILE",
+                   help="simulate every study and cell with the constants of a calibration file (rhex-codesign "
+                        "calibrate); recorded in campaign.json and each study's run.json, best.json and report")
     p.add_argument("--no-export", action="store_true", help="skip the STL whegs")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     p.set_defaults(func=run_campaign_command)
@@ -77,6 +80,7 @@ def _out_dir(args: argparse.Namespace) -> Path:
 
 
 def run_campaign_command(args: argparse.Namespace) -> int:
+    from offboard.calibration.file import calibration_arg
     from offboard.campaign.config import CampaignConfig, resume_settings
     from offboard.campaign.errors import CampaignError
     from offboard.campaign.runner import run_campaign
@@ -87,6 +91,9 @@ def run_campaign_command(args: argparse.Namespace) -> int:
              "trials": args.trials, "seed": args.seed, "method": args.method, "duration_s": args.duration,
              "power_model": args.power_model, "evaluator": args.evaluator, "cross_seeds": args.cross_seeds,
              "seeds": args.seeds, "robust_top_k": args.robust_top, "robust_copies": args.robust_copies}
+    calibration = calibration_arg(args.calibration)
+    if calibration is not None:
+        given["calibration"] = calibration.summary()
     out = _out_dir(args)
     try:
         if args.resume:
@@ -109,6 +116,8 @@ def run_campaign_command(args: argparse.Namespace) -> int:
     except (CampaignError, OptimiseError) as exc:
         raise CliError(str(exc)) from exc
     _print_summary(result)
+    if config.calibration:
+        print(f"simulated with {config.calibration.get('description')}")
     if result.missing:
         raise CliError(f"no design from {', '.join(result.missing)}: every trial failed (see their trials.jsonl)",
                        exit_code=1)

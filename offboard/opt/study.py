@@ -90,6 +90,9 @@ class StudyConfig:
             RobustSettings(top_k=self.robust_top_k, copies=self.robust_copies)
         except ValueError as exc:
             raise StudyError(str(exc)) from None
+        if self.calibration and self.evaluator != DEFAULT_EVALUATOR:
+            raise StudyError(f"a calibration sets the simulator's constants: it goes with the simulator "
+                             f"({DEFAULT_EVALUATOR}), not the evaluator {self.evaluator}")
 
     @property
     def robust_settings(self) -> RobustSettings:
