@@ -152,12 +152,12 @@ def _median(values: Sequence[float]) -> float | None:
 # --- the simulator's references ---------------------------------------------------------------
 
 def steady_reference(design: Design, terrain: str, seconds: float, seed: int = 0,
-                     warmup_s: float = 4.0) -> dict[str, Any]:
+                     warmup_s: float = 4.0, params: Any = None) -> dict[str, Any]:
     """The simulator's own trial loop (``offboard.sim.trial.Walk``, as in ``evaluate``) scored over
     ``seconds`` that begin ``warmup_s`` after walking starts: steady walking, no start from rest."""
     from offboard.sim.trial import Walk
 
-    walk = Walk(design, terrain, seed)
+    walk = Walk(design, terrain, seed, params=params)
     walk.settle()
     for _ in range(int(round(warmup_s / walk.tick_s))):
         walk.tick()
@@ -214,8 +214,11 @@ def _timed_trial(link: str, seconds: float, timeout_s: float) -> tuple[dict[str,
 def run_check(design: Design, design_path: str | os.PathLike[str], workdir: Path, *, terrain: str = "flat",
               seconds: float = 10.0, seed: int = 0, start: str = "rest", settle_s: float = DEFAULT_SETTLE_S,
               tolerance: float = TOLERANCE, label: str | None = None,
-              progress: Callable[[str], None] = lambda line: None) -> dict[str, Any]:
-    """Run the whole check in ``workdir`` (logs and telemetry are left there); the result as a dict."""
+              progress: Callable[[str], None] = lambda line: None, plant: str | os.PathLike[str] | None = None,
+              params: Any = None) -> dict[str, Any]:
+    """Run the whole check in ``workdir`` (logs and telemetry are left there); the result as a dict.
+    ``plant`` is a plant file for the twin (``hil.plant_file``: the twin is then another robot than
+    the simulator's), ``params`` the ``SimParameters`` evaluate uses (a calibration's)."""
     if start not in START_PROTOCOLS:
         raise ValueError(f"start must be one of {', '.join(START_PROTOCOLS)}, not {start!r}")
     design.require_morphology()
@@ -233,7 +236,8 @@ def run_check(design: Design, design_path: str | os.PathLike[str], workdir: Path
         bus = start_service("bus", module_cmd(
             "hil.cli", "bus", "--pty", "--realtime", "--twin", "--design", design_path, "--terrain",
             terrain, "--seed", str(seed), "--robot-config", config, "--power-socket", sock,
-            "--telemetry", telemetry, "--telemetry-rate", "100"), "BUS", workdir)
+            "--telemetry", telemetry, "--telemetry-rate", "100",
+            *(("--plant", os.path.abspath(plant)) if plant is not None else ())), "BUS", workdir)
         hw.services.append(bus)
         hw.bus_path = bus.ready
         progress(f"twin-check: starting rhex-robot run on {hw.bus_path}")
@@ -272,7 +276,7 @@ def run_check(design: Design, design_path: str | os.PathLike[str], workdir: Path
     progress("twin-check: evaluate on the same design, terrain, seed and duration")
     from offboard.sim.trial import evaluate
 
-    reference = evaluate(design, terrain, seconds, seed)
+    reference = evaluate(design, terrain, seconds, seed, params=params)
     through = {
         "efficiency_m_per_j": twin["progress_m"] / energy if energy > 0 else 0.0,
         "speed_mps": twin["progress_m"] / duration,
@@ -305,7 +309,7 @@ def run_check(design: Design, design_path: str | os.PathLike[str], workdir: Path
     }
     if start == "walking":
         progress("twin-check: the simulator's own steady walking over the same window length")
-        steady = steady_reference(design, terrain, seconds, seed, warmup_s=start_s - walk_started_s)
+        steady = steady_reference(design, terrain, seconds, seed, warmup_s=start_s - walk_started_s, params=params)
         result["steady_reference"] = _summary(steady)
         result["ratio_to_steady"] = through["efficiency_m_per_j"] / steady["efficiency_m_per_j"]
     return result

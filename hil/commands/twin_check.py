@@ -47,6 +47,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="allowed relative difference of the efficiencies (default 0.10)")
     p.add_argument("--workdir", default=None, metavar="DIR",
                    help="keep the logs, robot config and telemetry here (default: a temporary folder, removed)")
+    p.add_argument("--plant", default=None, metavar="PLANT.json",
+                   help="a plant file for the twin (hil/plant_file.py): the robot differs from the simulator's "
+                        "defaults, as a real one does")
+    p.add_argument("--calibration", default=None, metavar="FILE",
+                   help="evaluate with the constants of a calibration file (rhex-codesign calibrate)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run)
 
@@ -94,11 +99,19 @@ def run(args: argparse.Namespace) -> int:
     import tempfile
     from pathlib import Path
 
+    from hil.plant_file import PlantFileError, load_plant_file
     from hil.twin_check import TwinCheckError, run_check
+    from offboard.calibration.file import calibration_arg
     from offboard.sim.terrains import TerrainError, resolve
     from shared.design_io import read_design_arg
 
     design = read_design_arg(args.design)
+    calibration = calibration_arg(args.calibration)
+    if args.plant is not None:
+        try:
+            load_plant_file(args.plant)
+        except PlantFileError as exc:
+            raise CliError(f"--plant: {exc}") from None
     if design.morphology is None:
         raise CliError(f"{args.design}: the design has no morphology section; the twin needs wheg lengths and "
                        "thickness")
@@ -119,7 +132,8 @@ def run(args: argparse.Namespace) -> int:
         try:
             result = run_check(design, design_path, workdir, terrain=args.terrain, seconds=args.seconds,
                                seed=args.seed, start=args.start, settle_s=args.settle, tolerance=args.tolerance,
-                               label=design.meta.get("name") or args.design, progress=say)
+                               label=design.meta.get("name") or args.design, progress=say, plant=args.plant,
+                               params=calibration.params if calibration else None)
         except TwinCheckError as exc:
             print(f"rhex-hil twin-check: could not run the check: {exc}", file=sys.stderr, flush=True)
             return EXIT_NOT_RUN
@@ -127,6 +141,8 @@ def run(args: argparse.Namespace) -> int:
         if not keep:
             shutil.rmtree(workdir, ignore_errors=True)
     result["warnings"] = _warnings(result)
+    result["plant"] = args.plant
+    result["calibration"] = calibration.meta() if calibration else None
     if keep:
         result["workdir"] = str(workdir)
     if args.json:
