@@ -234,3 +234,35 @@ def test_a_dead_sampler_thread_keeps_its_failure():
     assert not sampler.running
     assert isinstance(sampler.failure, ZeroDivisionError)
     sampler.stop()
+
+
+def test_a_first_reading_begun_before_the_trial_counts_only_from_the_trial_start():
+    # The sampler stamps a reading when it starts the read; on a busy computer the trial can start
+    # while that first read is still on the bus. That reading's time before the start is not the
+    # trial's (a 0.8 % too high mean voltage, seen in the HIL suite under load).
+    clock = ManualClock()
+    sampler = None
+
+    class SlowFirstRead:
+        def __init__(self):
+            self.reads = 0
+
+        def read(self):
+            self.reads += 1
+            if self.reads == 1:
+                clock.advance(0.004)
+                sampler.start_trial()  # the main thread starts the trial during the read
+            return PowerReading(7.4, 0.5, 3.7)
+
+        def close(self):
+            pass
+
+    sampler = PowerSampler(SlowFirstRead(), rate_hz=500.0, clock=clock)
+    sampler.sample_once()  # stamped at 0.000, integrated after the trial started at 0.004
+    for _ in range(3):
+        clock.advance(0.002)
+        sampler.sample_once()
+    result = sampler.stop_trial()
+    assert result.duration_s == pytest.approx(0.006)
+    assert result.mean_voltage_v == pytest.approx(7.4, rel=1e-9)
+    assert result.energy_j == pytest.approx(3.7 * 0.006, rel=1e-9)

@@ -222,7 +222,10 @@ class PowerSampler:
         trial = self._trial
         if trial is not None and trial.backfill:
             trial.backfill = False
-            held_s = max(0.0, t - trial.start_s)
+            # The trial's first reading stands for the time since it started. A read that began
+            # before the trial (a slow bus, a busy computer) is integrated from its own time on,
+            # so the part before the start is taken off instead (held_s < 0).
+            held_s = t - trial.start_s
             trial.base.energy_j -= reading.power_w * held_s
             trial.base.charge_c -= reading.current_a * held_s
             trial.base.volt_seconds -= reading.voltage_v * held_s
