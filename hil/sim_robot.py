@@ -119,6 +119,7 @@ class SimRobot:
 
     def distance(self, since_s: float, until_s: float) -> float:
         """The twin's forward progress between two moments of the simulated clock (m)."""
+        self.bus.advance_to(self.clock.now)  # the physics up to now (the bus steps when packets come)
         return self.track.window(since_s, until_s)["progress_m"]
 
     # --- requests -------------------------------------------------------------------------------

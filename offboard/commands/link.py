@@ -73,7 +73,13 @@ def register(sub: argparse._SubParsersAction) -> None:
                                    "efficiency (m/J).")
     _link_args(p)
     p.add_argument("--seconds", type=positive_float, required=True, help="trial length in seconds")
-    p.add_argument("--distance-m", type=positive_float, default=None, help="distance covered, measured by you")
+    distance = p.add_mutually_exclusive_group()
+    distance.add_argument("--distance-m", type=positive_float, default=None, help="distance covered, measured by you")
+    distance.add_argument("--distance-cmd", default=None, metavar="CMD",
+                          help="after the trial, run CMD (shell) and read the metres walked from the last line it "
+                               "prints: a tape-measure prompt, a tracker query, or on the twin 'rhex-hil "
+                               "twin-distance --socket PATH'; the trial's window is in $RHEX_TRIAL_START_UNIX and "
+                               "$RHEX_TRIAL_STOP_UNIX (offboard/refine/distance.py)")
     p.add_argument("--no-walk", action="store_true", help="measure in the robot's current mode instead of walking")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run_trial)
@@ -196,9 +202,18 @@ def run_trial(args: argparse.Namespace) -> int:
         finally:
             # Stop even on Ctrl-C, so the robot does not walk on with a trial open.
             result = client.trial_stop()
+            result["stopped_unix"] = time.time()
         return result
 
     result = _call(args, trial)
+    if args.distance_cmd is not None:
+        from offboard.refine.distance import DistanceError, measure, window_of
+
+        try:
+            args.distance_m = measure(args.distance_cmd, window_of(result, result["stopped_unix"]))
+        except DistanceError as exc:
+            raise CliError(f"--distance-cmd: {exc}; the trial's energy was {result.get('energy_j')} J over "
+                           f"{result.get('duration_s')} s") from None
     if args.distance_m is not None:
         energy = result.get("energy_j")
         duration = result.get("duration_s")

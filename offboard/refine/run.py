@@ -1,0 +1,441 @@
+"""A refinement run in one folder: settings, the simulator's prior trials, the robot's trials, the outputs.
+
+The folder holds ``run.json`` (the settings; a resume must agree), ``sim_prior.jsonl`` (simulated
+trials of the installed whegs: the simulator's prior, ``offboard.opt.runlog`` lines),
+``trials.jsonl`` (every robot trial, appended, flushed and fsynced as it finishes: a crash or a
+Ctrl-C loses only the trial running; ``--resume`` continues with the next), and at the end
+``best.json`` (the installed whegs with the best robot-measured gait: push it), ``report.md`` and
+``sim_vs_robot.png``.
+
+The robot's trials: the first is the simulation's best gait as it is (what the simulator alone
+would have the robot walk); then each one is the gait the surrogate (``offboard.refine.model``)
+proposes; the last repeats the incumbent, so its spread is measured. The gait returned is the
+measured one the surrogate rates best (its posterior mean, which weighs the noise), with its
+measurements.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+from offboard.opt.runlog import STATUS_OK, RunLog, TrialRecord, json_safe
+from offboard.refine.model import GAIT_DIM, SimPrior, Surrogate, box_to_gait, gait_to_box
+from offboard.refine.robot import RobotTrials
+from shared import json_limits
+from shared.durable import atomic_write, write_json_atomic
+from shared.schema import Design, Morphology, design_from_dict
+
+log = logging.getLogger(__name__)
+
+RUN_SCHEMA = "rhex-refine-run/1"
+RUN_FILE = "run.json"
+PRIOR_FILE = "sim_prior.jsonl"
+LOG_FILE = "trials.jsonl"
+#: Settings a resumed run must agree on (the budget may grow).
+IDENTITY = ("design", "terrain", "seconds", "sim_trials", "seed", "calibration")
+DEFAULT_SIM_TRIALS = 24
+#: A run trial counts for the prior if its whegs are the installed ones within this (unit coordinates).
+SAME_WHEGS = 1e-6
+
+
+class RefineError(RuntimeError):
+    """A refinement that cannot go on (a bad start, a resume that contradicts the run, a robot that refuses)."""
+
+
+@dataclass(frozen=True)
+class RefineConfig:
+    design: Mapping[str, Any]          # the start: the installed whegs and the simulation's best gait
+    terrain: str = "flat"
+    trials: int = 10
+    seconds: float = 10.0
+    settle_s: float = 0.5
+    sim_trials: int = DEFAULT_SIM_TRIALS
+    seed: int = 0
+    calibration: Mapping[str, Any] | None = field(default=None, hash=False)
+    source: str = ""
+    repeat_best: bool = True
+
+    def __post_init__(self) -> None:
+        if isinstance(self.trials, bool) or not isinstance(self.trials, int) or self.trials < 1:
+            raise RefineError(f"trials must be a whole number >= 1, got {self.trials!r}")
+        if not self.seconds > 0:
+            raise RefineError(f"seconds must be positive, got {self.seconds!r}")
+        if isinstance(self.sim_trials, bool) or not isinstance(self.sim_trials, int) or self.sim_trials < 3:
+            raise RefineError(f"sim_trials must be a whole number >= 3 (the prior needs a few), got {self.sim_trials!r}")
+
+    @property
+    def start(self) -> Design:
+        return design_from_dict(self.design, require_morphology=True)
+
+    @property
+    def morphology(self) -> Morphology:
+        return self.start.require_morphology()
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"schema": RUN_SCHEMA, **asdict(self)}
+
+    @classmethod
+    def from_dict(cls, obj: Any, source: str) -> RefineConfig:
+        if not isinstance(obj, Mapping) or obj.get("schema") != RUN_SCHEMA:
+            raise RefineError(f"{source}: not a refinement run file (schema {RUN_SCHEMA!r} expected)")
+        names = set(cls.__dataclass_fields__)
+        try:
+            return cls(**{k: v for k, v in obj.items() if k in names})
+        except (TypeError, ValueError) as exc:
+            raise RefineError(f"{source}: {exc}") from exc
+
+
+# --- where the run starts ------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Start:
+    design: Design
+    terrain: str
+    run_records: tuple[TrialRecord, ...] = ()
+    run_calibration: Mapping[str, Any] | None = None
+
+
+def load_start(path: str | Path) -> Start:
+    """``--from``: an ``optimize`` run folder (its best.json, settings and trials) or a design file."""
+    from offboard.opt.runlog import read_log
+    from shared.design_io import read_design_arg
+
+    path = Path(path)
+    if path.is_dir():
+        best = path / "best.json"
+        if not best.is_file():
+            raise RefineError(f"{path}: no best.json (an optimize run's folder, or name a design file)")
+        design = read_design_arg(str(best), require_morphology=True)
+        try:
+            run = json_limits.loads((path / "run.json").read_text())
+        except (OSError, ValueError):
+            run = {}
+        records: tuple[TrialRecord, ...] = ()
+        if (path / "trials.jsonl").is_file():
+            try:
+                records = read_log(path / "trials.jsonl").records
+            except Exception as exc:  # noqa: BLE001 - a damaged log only loses the prior's extra points
+                log.warning("refine: %s/trials.jsonl not read (%s): the prior uses new simulations only", path, exc)
+        terrain = str(run.get("terrain") or design.meta.get("terrain") or "flat")
+        return Start(design, terrain, records, run.get("calibration"))
+    if not path.is_file():
+        raise RefineError(f"--from {path}: no such file or folder")
+    design = read_design_arg(str(path), require_morphology=True)
+    return Start(design, str(design.meta.get("terrain") or "flat"))
+
+
+# --- the simulator's prior -----------------------------------------------------------------------------
+
+def _sim_kwargs(config: RefineConfig) -> dict[str, Any]:
+    kwargs: dict[str, Any] = {"terrain": config.terrain, "duration_s": config.seconds, "seed": 0}
+    if config.calibration:
+        from offboard.calibration.file import params_of
+
+        kwargs["params"] = params_of(config.calibration)
+    return kwargs
+
+
+def prior_points(config: RefineConfig) -> list[list[float]]:
+    """The gaits the prior simulates: the start's, then a scrambled Sobol sequence over the box."""
+    from scipy.stats import qmc
+
+    start = list(gait_to_box(config.start.gait, config.morphology))
+    n = max(1, config.sim_trials - 1)
+    sobol = qmc.Sobol(d=GAIT_DIM, scramble=True, seed=config.seed).random_base2(max(1, math.ceil(math.log2(n))))
+    return [start] + [[float(v) for v in row] for row in sobol][:n]
+
+
+def simulate_prior(config: RefineConfig, out: Path, executor: Any, run_records: Sequence[TrialRecord] = (),
+                   same_simulator: bool = False, progress: Callable[[str], None] = lambda line: None
+                   ) -> tuple[list[list[float]], list[float]]:
+    """The prior's data: ``sim_prior.jsonl`` (simulated now, or on resume read back), plus the optimize
+    run's trials of these very whegs when they were simulated with the same constants."""
+    from offboard.opt.space import design_to_unit
+    from offboard.opt.worker import run_trial
+    from offboard.sim.trial import evaluate
+
+    morph = config.morphology
+    points = prior_points(config)
+    with RunLog(out / PRIOR_FILE) as prior_log:
+        done = {r.index for r in prior_log.records}
+        todo = [i for i in range(len(points)) if i not in done]
+        if todo:
+            progress(f"refine: simulating {len(todo)} gaits of the installed whegs for the prior")
+        futures = {i: executor.submit(run_trial, evaluate, Design(box_to_gait(points[i], morph), morph),
+                                      _sim_kwargs(config)) for i in todo}
+        for i in todo:
+            outcome = futures[i].result()
+            metrics = outcome["metrics"]
+            value = (metrics or {}).get("efficiency_m_per_j")
+            ok = outcome["error"] is None and isinstance(value, (int, float)) and math.isfinite(value)
+            prior_log.append(TrialRecord(
+                index=i, status=STATUS_OK if ok else "failed", x=tuple(points[i]),
+                design=Design(box_to_gait(points[i], morph), morph).to_dict(), metrics=json_safe(metrics),
+                objective=(float(value),) if ok else None, error=outcome["error"], seed=0, terrain=config.terrain,
+                wall_s=outcome["wall_s"], cpu_s=outcome["cpu_s"], worker=outcome["worker"],
+                proposal={"kind": "start" if i == 0 else "sobol"}, finished_unix=time.time()))
+        records = list(prior_log.records)
+    X = [list(r.x) for r in records if r.ok]
+    Y = [r.objective[0] for r in records if r.ok]
+    if same_simulator:
+        m_unit = design_to_unit(Design(config.start.gait, morph))[GAIT_DIM:]
+        for r in run_records:
+            if not r.ok or len(r.x) != len(m_unit) + GAIT_DIM:
+                continue
+            if max(abs(a - b) for a, b in zip(r.x[GAIT_DIM:], m_unit)) <= SAME_WHEGS:
+                try:
+                    gait = design_from_dict(r.design).gait
+                except ValueError:
+                    continue
+                X.append(list(gait_to_box(gait, morph)))
+                Y.append(float(r.objective[0]))
+    return X, Y
+
+
+# --- the run -------------------------------------------------------------------------------------------
+
+@dataclass
+class RefineResult:
+    out_dir: Path
+    config: RefineConfig
+    records: list[TrialRecord]
+    best: TrialRecord | None
+    start_record: TrialRecord | None
+    outputs: dict[str, Path] = field(default_factory=dict)
+    model_means: dict[int, tuple[float, float]] = field(default_factory=dict)
+
+    @property
+    def gain(self) -> float | None:
+        """Best measured over the simulation's best gait as measured, minus one."""
+        if self.best is None or self.start_record is None or not self.start_record.ok:
+            return None
+        return _mean_measured(self.records, self.best) / self.start_record.objective[0] - 1.0
+
+
+def prepare(out: Path, config: RefineConfig, resume: bool) -> RefineConfig:
+    path = out / RUN_FILE
+    if resume:
+        try:
+            saved = RefineConfig.from_dict(json_limits.loads(path.read_text()), str(path))
+        except FileNotFoundError:
+            raise RefineError(f"{out}: nothing to resume (no {RUN_FILE})") from None
+        except (OSError, ValueError) as exc:
+            raise RefineError(f"{path}: unreadable: {exc}") from exc
+        clashes = [k for k in IDENTITY if _key(getattr(saved, k)) != _key(getattr(config, k))]
+        if clashes:
+            raise RefineError(f"{out}: cannot resume with other settings ({', '.join(clashes)} differ)")
+        if config.trials < saved.trials:
+            config = replace(config, trials=saved.trials)
+    elif path.exists() or (out / LOG_FILE).exists():
+        raise RefineError(f"{out} already holds a refinement; pass --resume to continue it, or choose another --out")
+    out.mkdir(parents=True, exist_ok=True)
+    write_json_atomic(path, config.to_dict())
+    return config
+
+
+def _key(value: Any) -> Any:
+    if isinstance(value, Mapping):
+        if "parameters" in value:  # a calibration: its constants are what matter
+            return _key(value["parameters"])
+        return {k: _key(v) for k, v in value.items() if k != "meta"}
+    return value
+
+
+def _faults(faults: Sequence[Mapping[str, Any]]) -> str:
+    return "; ".join(f"{f.get('kind')}: {f.get('detail')}" for f in faults) or "a fault"
+
+
+def _mean_measured(records: Sequence[TrialRecord], record: TrialRecord) -> float:
+    """The mean of every measurement of ``record``'s gait (a repeat counts)."""
+    values = [r.objective[0] for r in records if r.ok and r.design.get("gait") == record.design.get("gait")]
+    return sum(values) / len(values)
+
+
+def _incumbent(records: Sequence[TrialRecord], surrogate: Surrogate) -> tuple[TrialRecord | None, dict]:
+    means = {}
+    for r in records:
+        if r.ok:
+            means[r.index] = surrogate.predict(r.x)
+    ok = [r for r in records if r.ok]
+    if not ok:
+        return None, means
+    return max(ok, key=lambda r: means[r.index][0]), means
+
+
+def run_refine(config: RefineConfig, out: str | Path, robot: RobotTrials, executor: Any, *, resume: bool = False,
+               run_records: Sequence[TrialRecord] = (), same_simulator: bool = False,
+               progress: Callable[[str], None] = lambda line: None) -> RefineResult:
+    """Run (or resume) the refinement in ``out``; see the module docstring. The robot is left standing."""
+    out = Path(out)
+    config = prepare(out, config, resume)
+    morph = config.morphology
+    X, Y = simulate_prior(config, out, executor, run_records, same_simulator, progress)
+    prior = SimPrior(X, Y)
+    progress(f"refine: the simulator's prior from {len(X)} simulated gaits (best {max(Y):.5f} m/J)")
+    with RunLog(out / LOG_FILE) as trials_log:
+        records = trials_log.records
+        for slot in range(len(records), config.trials):
+            measured = [r for r in records if r.ok]
+            surrogate = Surrogate(prior).fit([list(r.x) for r in measured], [r.objective[0] for r in measured])
+            if slot == 0:
+                box, kind, acq = list(gait_to_box(config.start.gait, morph)), "simulation's best", None
+            elif config.repeat_best and config.trials >= 4 and slot == config.trials - 1:
+                incumbent, _ = _incumbent(records, surrogate)
+                box, kind, acq = list(incumbent.x), f"repeat of trial {incumbent.index + 1}", None
+            else:
+                box, acq = surrogate.propose(seed=config.seed * 1009 + slot)
+                kind = "proposal"
+            gait = box_to_gait(box, morph)
+            design = Design(gait, morph, {"name": f"refinement trial {slot}"})
+            sim_pred = prior.predict(box)
+            mean, sd = surrogate.predict(box)
+            progress(f"refine: trial {slot + 1}/{config.trials} ({kind}): period {gait.period_s:.3f} s, duty "
+                     f"{gait.duty_factor:.3f}, arc {gait.slow_start_deg:.1f}..{gait.slow_end_deg:.1f} deg; "
+                     f"simulator {sim_pred:.5f} m/J, model {mean:.5f}" + (f" +- {sd:.5f}" if math.isfinite(sd) else ""))
+            t0 = time.perf_counter()
+            metrics = robot.trial(design)
+            if metrics["faults_during_trial"]:
+                # A fault stops the legs mid-trial; the stall check can trip on a start-up now and then,
+                # so the trial is run once more before it counts as failed.
+                first = metrics["faults_during_trial"]
+                progress(f"refine: trial {slot + 1} stopped by a fault ({_faults(first)}): running it again")
+                metrics = robot.trial(design)
+                metrics["faults_first_try"] = first
+            metrics.update({"sim_predicted_efficiency_m_per_j": sim_pred, "model_mean_m_per_j": mean,
+                            "model_sd_m_per_j": sd if math.isfinite(sd) else None, "log_acquisition": acq})
+            value = metrics["efficiency_m_per_j"]
+            faulted = bool(metrics["faults_during_trial"])
+            ok = isinstance(value, float) and math.isfinite(value) and not faulted
+            error = None if ok else (f"the robot stopped the legs: {_faults(metrics['faults_during_trial'])}"
+                                     if faulted else "no efficiency (no energy measured)")
+            record = TrialRecord(
+                index=slot, status=STATUS_OK if ok else "failed", x=tuple(box), design=design.to_dict(),
+                metrics=json_safe(metrics), objective=(value,) if ok else None,
+                error=error, seed=0, terrain=config.terrain,
+                wall_s=time.perf_counter() - t0, cpu_s=0.0, worker="robot", proposal={"kind": kind},
+                finished_unix=time.time())
+            trials_log.append(record)
+            progress(f"refine: trial {slot + 1}: {metrics['distance_m']:.3f} m on {metrics['energy_j']:.2f} J: "
+                     f"{value:.5f} m/J (simulator said {sim_pred:.5f})" + ("" if ok else f"; failed: {error}"))
+        records = list(trials_log.records)
+    measured = [r for r in records if r.ok]
+    surrogate = Surrogate(prior).fit([list(r.x) for r in measured], [r.objective[0] for r in measured])
+    best, means = _incumbent(records, surrogate)
+    start_record = next((r for r in records if r.index == 0), None)
+    result = RefineResult(out, config, records, best, start_record, model_means=means)
+    result.outputs = write_outputs(result, prior)
+    return result
+
+
+# --- outputs -----------------------------------------------------------------------------------------
+
+def write_outputs(result: RefineResult, prior: SimPrior) -> dict[str, Path]:
+    out = result.out_dir
+    config = result.config
+    outputs = {"trials": out / LOG_FILE}
+    if result.best is not None:
+        best = result.best
+        gait = design_from_dict(best.design).gait
+        meta = {"name": "refined gait (robot-measured)", "source": "rhex-codesign refine", "terrain": config.terrain,
+                "objective": "efficiency", "trial": best.index + 1,
+                "robot_measured_efficiency_m_per_j": _mean_measured(result.records, best),
+                "measurements": sum(1 for r in result.records if r.ok and r.design.get("gait") == best.design.get("gait")),
+                "sim_predicted_efficiency_m_per_j": best.metrics.get("sim_predicted_efficiency_m_per_j"),
+                "start_gait_measured_efficiency_m_per_j": result.start_record.objective[0]
+                if result.start_record is not None and result.start_record.ok else None,
+                "robot_trials": len(result.records), "from": config.source}
+        if config.calibration:
+            meta["calibration"] = config.calibration.get("meta")
+        design = Design(gait, config.morphology, json_safe(meta))
+        atomic_write(out / "best.json", (design.to_json() + "\n").encode())
+        outputs["best"] = out / "best.json"
+    outputs["plot"] = plot(result, out / "sim_vs_robot.png")
+    outputs["report"] = write_report(result, prior)
+    return outputs
+
+
+def plot(result: RefineResult, path: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ok = [r for r in result.records if r.ok]
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(12, 5))
+    if ok:
+        sim = [r.metrics.get("sim_predicted_efficiency_m_per_j") for r in ok]
+        robot = [r.objective[0] for r in ok]
+        ax.scatter(sim, robot, c=[r.index for r in ok], cmap="viridis", zorder=3)
+        for r, s, y in zip(ok, sim, robot):
+            ax.annotate(str(r.index + 1), (s, y), fontsize=7, xytext=(3, 3), textcoords="offset points")
+        lo, hi = min(sim + robot), max(sim + robot)
+        ax.plot([lo, hi], [lo, hi], "k--", lw=0.8, label="robot = simulator")
+        if result.best is not None:
+            ax.scatter([result.best.metrics.get("sim_predicted_efficiency_m_per_j")], [result.best.objective[0]],
+                       s=160, facecolors="none", edgecolors="red", label="chosen gait", zorder=4)
+        ax.legend(fontsize=8)
+        idx = [r.index + 1 for r in ok]
+        bx.plot(idx, robot, "o-", label="robot-measured")
+        bx.plot(idx, sim, "s--", alpha=0.7, label="simulator's prediction")
+        running = [max(robot[: k + 1]) for k in range(len(robot))]
+        bx.step(idx, running, where="post", color="k", lw=0.8, label="best measured so far")
+        bx.legend(fontsize=8)
+    ax.set_xlabel("simulator's predicted efficiency (m/J)")
+    ax.set_ylabel("robot-measured efficiency (m/J)")
+    ax.set_title("each robot trial: predicted vs measured", fontsize=10)
+    ax.grid(alpha=0.3)
+    bx.set_xlabel("robot trial")
+    bx.set_ylabel("efficiency (m/J)")
+    bx.set_title("refinement on the robot", fontsize=10)
+    bx.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def write_report(result: RefineResult, prior: SimPrior) -> Path:
+    config = result.config
+    lines = ["# Gait refinement on the robot", "",
+             f"Whegs: front {config.morphology.front_wheg_length_mm:g} mm, back {config.morphology.back_wheg_length_mm:g} mm, "
+             f"{config.morphology.wheg_thickness_mm:g} mm thick (installed, fixed). Terrain {config.terrain}; "
+             f"{config.seconds:g} s trials from standing; start: {config.source or 'the given design'}.",
+             f"Simulator's prior: {prior.n} simulated gaits of these whegs"
+             + (f"; {config.calibration.get('description')}" if config.calibration else "; the simulator's defaults")
+             + ". Model: GP on the robot-minus-simulator residual with the simulator as its prior mean "
+               "(offboard/refine/model.py).", ""]
+    if result.best is not None and result.start_record is not None and result.start_record.ok:
+        best_value = _mean_measured(result.records, result.best)
+        lines += [f"**Chosen gait: trial {result.best.index + 1}, {best_value:.5f} m/J measured** against "
+                  f"{result.start_record.objective[0]:.5f} m/J for the simulation's best gait as it is "
+                  f"({100 * (result.gain or 0.0):+.1f} %), after {len(result.records)} robot trials. "
+                  "Push best.json to walk it.", ""]
+    lines += ["| trial | kind | period s | duty | arc deg | simulator m/J | model m/J | measured m/J | distance m | energy J |",
+              "|---|---|---|---|---|---|---|---|---|---|"]
+    for r in result.records:
+        g = r.design.get("gait", {})
+        m = r.metrics or {}
+        mean, sd = result.model_means.get(r.index, (math.nan, math.nan))
+        measured = f"{r.objective[0]:.5f}" if r.ok else f"failed: {r.error}"
+        lines.append(f"| {r.index + 1} | {r.proposal.get('kind', '')} | {g.get('period_s', math.nan):.3f} | "
+                     f"{g.get('duty_factor', math.nan):.3f} | {g.get('slow_start_deg', math.nan):.1f}..{g.get('slow_end_deg', math.nan):.1f} | "
+                     f"{m.get('sim_predicted_efficiency_m_per_j') or math.nan:.5f} | {mean:.5f} | {measured} | "
+                     f"{m.get('distance_m') or math.nan:.3f} | {m.get('energy_j') or math.nan:.2f} |")
+    repeats = {}
+    for r in result.records:
+        if r.ok:
+            repeats.setdefault(str(r.design.get("gait")), []).append(r.objective[0])
+    spreads = [v for v in repeats.values() if len(v) > 1]
+    if spreads:
+        lines += ["", "Repeated gaits (trial-to-trial spread): " + "; ".join(
+            f"{min(v):.5f}..{max(v):.5f} m/J ({100 * (max(v) - min(v)) / (sum(v) / len(v)):.1f} %)" for v in spreads)]
+    lines += ["", "![simulator vs robot](sim_vs_robot.png)", ""]
+    path = result.out_dir / "report.md"
+    atomic_write(path, "\n".join(lines).encode())
+    return path
