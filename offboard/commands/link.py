@@ -212,8 +212,8 @@ def run_trial(args: argparse.Namespace) -> int:
         try:
             args.distance_m = measure(args.distance_cmd, window_of(result, result["stopped_unix"]))
         except DistanceError as exc:
-            raise CliError(f"--distance-cmd: {exc}; the trial's energy was {result.get('energy_j')} J over "
-                           f"{result.get('duration_s')} s") from None
+            raise CliError(f"--distance-cmd: {exc}; the trial's energy was {result.get('energy_j', 0.0):.3f} J over "
+                           f"{result.get('duration_s', 0.0):.2f} s") from None
     if args.distance_m is not None:
         energy = result.get("energy_j")
         duration = result.get("duration_s")

@@ -1,0 +1,126 @@
+"""Refinement over the real link: the twin with a plant file and its distance hook, the keyed runtime, the CLI.
+
+Real processes over ptys, as on a robot: ``rhex-hil bus --pty --realtime --twin --plant PLANT
+--distance-socket PATH --power-socket PATH``, ``rhex-robot run`` with a link key, and the laptop's
+``rhex-codesign trial --distance-cmd`` and ``rhex-codesign refine`` whose distance command is
+``rhex-hil twin-distance`` (where a tape measure or a tracker stands on a real robot). Trials are
+short (2 s) so the module costs about a minute. Deselect with ``-m "not twin"``.
+"""
+
+from __future__ import annotations
+
+import json
+import shlex
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+
+from hil.rig import SimulatedHardware, module_cmd, start_robot, start_service
+from hil.suite.harness import REAL_BUS
+from shared.link.auth import write_new_key
+
+pytestmark = [pytest.mark.twin,
+              pytest.mark.skipif(bool(REAL_BUS), reason="the twin is the simulated robot; RHEX_HIL_BUS names a real one")]
+
+ROOT = Path(__file__).resolve().parents[2]
+PLANT = {"schema": "rhex-plant/1",
+         "parameters": {"stall_torque_nm": 0.3, "stall_current_a": 1.35, "idle_current_a": 0.013},
+         "servo_spread": {"stall_torque_nm": 0.03}, "sensor_noise": {"position_deg": 0.1, "current_a": 0.005},
+         "body_mass_offset_kg": 0.01, "seed": 3}
+
+
+@pytest.fixture(scope="module")
+def twin_robot(tmp_path_factory):
+    work = tmp_path_factory.mktemp("refine-hil")
+    design = work / "design.json"
+    design.write_text((ROOT / "examples" / "nominal.json").read_text())
+    plant = work / "plant.json"
+    plant.write_text(json.dumps(PLANT))
+    key = work / "link.key"
+    write_new_key(key)
+    sock, dist = work / "power.sock", work / "distance.sock"
+    hw = SimulatedHardware(work, "", f"ina226:unix:{sock}@0x40", work / "telemetry.jsonl")
+    bus = start_service("bus", module_cmd("hil.cli", "bus", "--pty", "--realtime", "--twin", "--design", design,
+                                          "--plant", plant, "--distance-socket", dist, "--power-socket", sock,
+                                          "--telemetry", hw.telemetry), "BUS", work)
+    hw.services.append(bus)
+    hw.bus_path = bus.ready
+    config = work / "robot.toml"
+    config.write_text("[loop]\nmax_bus_failures = 40\n")
+    robot = start_robot(hw, work / "state", start_mode="stand", key=key, config=config)
+    distance_cmd = " ".join(shlex.quote(str(a)) for a in module_cmd("hil.cli", "twin-distance", "--socket", dist))
+    yield robot, work, design, distance_cmd
+    robot.service.stop()
+    hw.close()
+
+
+def test_trial_reads_the_twins_own_distance_through_the_distance_command(twin_robot):
+    robot, work, _, distance_cmd = twin_robot
+    done = robot.codesign("trial", "--seconds", "2", "--distance-cmd", distance_cmd, "--json")
+    assert done.returncode == 0, done.stderr
+    result = json.loads(done.stdout)
+    assert 0.05 < result["distance_m"] < 1.0  # the nominal robot walks about 8 cm/s
+    assert result["efficiency_m_per_j"] == pytest.approx(result["distance_m"] / result["energy_j"])
+
+
+def test_a_distance_command_that_prints_no_distance_is_one_line_naming_it(twin_robot):
+    robot, *_ = twin_robot
+    done = robot.codesign("trial", "--seconds", "1", "--distance-cmd", "echo no-tape")
+    assert done.returncode == 2
+    assert "--distance-cmd" in done.stderr and "no-tape" in done.stderr and "energy" in done.stderr
+    errors = [line for line in done.stderr.splitlines() if "error" in line]
+    assert len(errors) == 1 and errors[0].startswith("rhex-codesign: error: --distance-cmd")
+
+
+def test_refine_runs_robot_trials_over_the_keyed_link_logs_them_and_resumes(twin_robot):
+    robot, work, design, distance_cmd = twin_robot
+    out = work / "refined"
+    args = ("refine", "--from", str(design), "--trials", "3", "--seconds", "2", "--sim-trials", "4",
+            "--distance-cmd", distance_cmd, "--workers", "1")
+    done = robot.codesign(*args, "--out", str(out), timeout_s=240)
+    assert done.returncode == 0, done.stderr[-3000:]
+    lines = [json.loads(line) for line in (out / "trials.jsonl").read_text().splitlines()]
+    assert [r["index"] for r in lines] == [0, 1, 2]
+    assert lines[0]["proposal"]["kind"] == "simulation's best"
+    first = lines[0]["metrics"]
+    assert first["distance_m"] > 0.05 and first["energy_j"] > 0 and first["trial_id"] is not None
+    assert first["sim_predicted_efficiency_m_per_j"] > 0
+    best = json.loads((out / "best.json").read_text())
+    assert best["morphology"] == json.loads(design.read_text())["morphology"]  # the whegs stay as installed
+    assert (out / "sim_vs_robot.png").stat().st_size > 0 and "Chosen gait" in (out / "report.md").read_text()
+    again = robot.codesign(*args, "--trials", "4", "--resume", str(out), timeout_s=240)
+    assert again.returncode == 0, again.stderr[-3000:]
+    assert len((out / "trials.jsonl").read_text().splitlines()) == 4
+    assert robot.status()["mode"] == "stand"  # the legs stopped, held, after the last trial
+
+
+def test_ctrl_c_during_a_refinement_trial_stops_the_robot(twin_robot):
+    robot, work, design, distance_cmd = twin_robot
+    cmd = module_cmd("offboard.cli", "refine", "--from", str(design), "--trials", "3", "--seconds", "20",
+                     "--sim-trials", "3", "--distance-cmd", distance_cmd, "--workers", "1", "--out",
+                     str(work / "interrupted"), "--link", robot.link, "--key", str(robot.key))
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    seen = []
+    try:
+        # The laptop holds the link while it runs: watch its progress lines for the first trial.
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline:
+            line = proc.stderr.readline()
+            seen.append(line)
+            if "refine: trial 1/3" in line or not line:
+                break
+        time.sleep(3.0)  # inside the 20 s trial: walking
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    err = "".join(seen) + err
+    assert proc.returncode == 130, err[-2000:]
+    status = robot.status()
+    assert status["mode"] == "stop"
+    assert not (work / "interrupted" / "trials.jsonl").read_text().strip()  # the cut trial is not logged
+    robot.codesign("mode", "stand")
