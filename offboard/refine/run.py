@@ -152,14 +152,15 @@ def prior_points(config: RefineConfig) -> list[list[float]]:
 
 
 def simulate_prior(config: RefineConfig, out: Path, executor: Any, run_records: Sequence[TrialRecord] = (),
-                   same_simulator: bool = False, progress: Callable[[str], None] = lambda line: None
-                   ) -> tuple[list[list[float]], list[float]]:
+                   same_simulator: bool = False, progress: Callable[[str], None] = lambda line: None,
+                   evaluator: Callable[..., Mapping[str, Any]] | None = None) -> tuple[list[list[float]], list[float]]:
     """The prior's data: ``sim_prior.jsonl`` (simulated now, or on resume read back), plus the optimize
     run's trials of these very whegs when they were simulated with the same constants."""
     from offboard.opt.space import design_to_unit
     from offboard.opt.worker import run_trial
-    from offboard.sim.trial import evaluate
 
+    if evaluator is None:
+        from offboard.sim.trial import evaluate as evaluator
     morph = config.morphology
     points = prior_points(config)
     with RunLog(out / PRIOR_FILE) as prior_log:
@@ -167,7 +168,7 @@ def simulate_prior(config: RefineConfig, out: Path, executor: Any, run_records: 
         todo = [i for i in range(len(points)) if i not in done]
         if todo:
             progress(f"refine: simulating {len(todo)} gaits of the installed whegs for the prior")
-        futures = {i: executor.submit(run_trial, evaluate, Design(box_to_gait(points[i], morph), morph),
+        futures = {i: executor.submit(run_trial, evaluator, Design(box_to_gait(points[i], morph), morph),
                                       _sim_kwargs(config)) for i in todo}
         for i in todo:
             outcome = futures[i].result()
@@ -270,12 +271,15 @@ def _incumbent(records: Sequence[TrialRecord], surrogate: Surrogate) -> tuple[Tr
 
 def run_refine(config: RefineConfig, out: str | Path, robot: RobotTrials, executor: Any, *, resume: bool = False,
                run_records: Sequence[TrialRecord] = (), same_simulator: bool = False,
-               progress: Callable[[str], None] = lambda line: None) -> RefineResult:
-    """Run (or resume) the refinement in ``out``; see the module docstring. The robot is left standing."""
+               progress: Callable[[str], None] = lambda line: None,
+               evaluator: Callable[..., Mapping[str, Any]] | None = None) -> RefineResult:
+    """Run (or resume) the refinement in ``out``; see the module docstring. The robot is left standing.
+    ``evaluator`` simulates the prior's trials (default ``offboard.sim.trial.evaluate``; tests pass a
+    synthetic one)."""
     out = Path(out)
     config = prepare(out, config, resume)
     morph = config.morphology
-    X, Y = simulate_prior(config, out, executor, run_records, same_simulator, progress)
+    X, Y = simulate_prior(config, out, executor, run_records, same_simulator, progress, evaluator)
     prior = SimPrior(X, Y)
     progress(f"refine: the simulator's prior from {len(X)} simulated gaits (best {max(Y):.5f} m/J)")
     with RunLog(out / LOG_FILE) as trials_log:
