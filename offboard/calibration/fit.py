@@ -61,6 +61,8 @@ REPLAY_LOSS = "cauchy"
 #: Replayed constants whose start is found by a coarse scan first, and the scan's ratios.
 SCANNED = ("ground_friction_scale",)
 SCAN_RATIOS = (0.6, 0.8, 1.0, 1.25, 1.6)
+#: Constants only a measured distance shows (replays of the logs alone cannot tell them).
+NEEDS_DISTANCE = ("ground_friction_scale",)
 UNIDENTIFIED_REL_SD = 0.25
 IDENTIFIED_REL_SD = 0.05
 RATIO_BOUNDS = (0.5, 2.0)
@@ -268,6 +270,13 @@ def calibrate(segments: Sequence[Segment], series: Sequence[TickSeries], design:
     progress(f"calibrate: the power readings lag the holds by {lag} tick(s)")
     cf_names = [n for n in names if n in CLOSED_FORM]
     rp_names = [n for n in names if n in REPLAYED]
+    unseen = [n for n in rp_names if n in NEEDS_DISTANCE and not any(s.distance_m is not None for s in segments)]
+    if unseen:
+        rp_names = [n for n in rp_names if n not in unseen]
+        notes.append(f"{', '.join(unseen)}: not fitted; without measured trial distances (--distances) the logs do "
+                     "not see the ground's friction (the commands, tracking and power move with it less than "
+                     "between replays)")
+        progress(f"calibrate: {notes[-1]}")
     x = dict.fromkeys(names, 1.0)
     current = start
 
@@ -380,6 +389,8 @@ def calibrate(segments: Sequence[Segment], series: Sequence[TickSeries], design:
             current = with_x()
             rp_after_vec = None
     # Unidentifiable constants go back to where they started.
+    for n in unseen:
+        source[n] = "needs measured distances"
     constants = []
     for n in names:
         status = _status(rel.get(n, math.inf))
