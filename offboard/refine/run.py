@@ -295,8 +295,9 @@ def run_refine(config: RefineConfig, out: str | Path, robot: RobotTrials, execut
             else:
                 box, acq = surrogate.propose(seed=config.seed * 1009 + slot)
                 kind = "proposal"
-            gait = box_to_gait(box, morph)
-            design = Design(gait, morph, {"name": f"refinement trial {slot}"})
+            # The start is walked exactly as given (not through the box's rounding).
+            gait = config.start.gait if slot == 0 else box_to_gait(box, morph)
+            design = Design(gait, morph, {"name": f"refinement trial {slot + 1}"})
             sim_pred = prior.predict(box)
             mean, sd = surrogate.predict(box)
             progress(f"refine: trial {slot + 1}/{config.trials} ({kind}): period {gait.period_s:.3f} s, duty "
