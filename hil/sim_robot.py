@@ -215,7 +215,8 @@ def efficiency_on(robot: SimRobot, seconds: float) -> dict[str, float]:
     distance = robot.distance(start, stop)
     energy = float(result["energy_j"])
     return {"distance_m": distance, "energy_j": energy, "duration_s": float(result["duration_s"]),
-            "efficiency_m_per_j": distance / energy if energy > 0 else math.nan}
+            "efficiency_m_per_j": distance / energy if energy > 0 else math.nan,
+            "faults": result.get("faults_during_trial") or []}
 
 
 #: Gaits that excite the motor and the ground differently: a calibration session walks each from

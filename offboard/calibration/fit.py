@@ -58,9 +58,11 @@ NOISE_PROBE = 1e-3
 NOISE_FLOOR = 0.05
 #: The replays' loss: robust to a replay taking another branch (a chaotic jump).
 REPLAY_LOSS = "cauchy"
-#: Replayed constants whose start is found by a coarse scan first, and the scan's ratios.
-SCANNED = ("ground_friction_scale",)
-SCAN_RATIOS = (0.6, 0.8, 1.0, 1.25, 1.6)
+#: Replayed constants whose start is found by a coarse scan first (in this order), and the scan's ratios:
+#: the replays' cost is multimodal in them (a replay takes another branch now and then), and a
+#: trust region started from the wrong side of a bump stays there.
+SCANNED = ("stall_torque_nm", "ground_friction_scale")
+SCAN_RATIOS = (0.6, 0.75, 0.9, 1.0, 1.1, 1.3, 1.6)
 #: Constants only a measured distance shows (replays of the logs alone cannot tell them).
 NEEDS_DISTANCE = ("ground_friction_scale",)
 UNIDENTIFIED_REL_SD = 0.25
@@ -336,8 +338,7 @@ def calibrate(segments: Sequence[Segment], series: Sequence[TickSeries], design:
 
     can_replay = bool(rp_names) and model is not None
     if can_replay:
-        # Only a measured distance says much about the ground's friction on flat ground: scan for it then.
-        replay_stage("replays", max_replay_evaluations, scan=any(s.distance_m is not None for s in segments))
+        replay_stage("replays", max_replay_evaluations, scan=True)
         if cf_names:
             solution, cf_fun = closed_form_stage("closed-form fit with the replayed constants")
     elif rp_names:
@@ -498,8 +499,8 @@ def _robust_cost(r: np.ndarray) -> float:
 
 
 def _scan_start(model: ReplayModel, x0: np.ndarray, progress: Callable[[str], None]) -> np.ndarray:
-    """A start for the replayed constants that only scatter shows (``SCANNED``): the best of a coarse
-    scan, since a replay that takes another branch now and then makes their cost multimodal."""
+    """A start for the replayed constants ``SCANNED``, one after the other: the best of a coarse scan,
+    since a replay that takes another branch now and then makes their cost multimodal."""
     x = x0.copy()
     for i, name in enumerate(model.names):
         if name not in SCANNED:
