@@ -13,8 +13,9 @@ of 0.1 deg and 5 mA, a body 5 g heavier):
    children included);
 3. each fitted constant against the plant's, with its reported status and standard error;
 4. five designs the fit did not see (other whegs and gaits): the twin's efficiency (a 10 s trial
-   from standing through the runtime's power path and the twin's own distance) against
-   ``evaluate`` with the calibration and without it.
+   from standing through the runtime's power path and the twin's own distance; the mean of the
+   plant's own draw of spread and noise and one other draw, whose difference is the twin's own
+   scatter for that design) against ``evaluate`` with the calibration and without it.
 
 ``--ground`` adds one plant whose ground friction is 0.8 of the terrain's as well, calibrated
 with ``--distances`` (the twin's measured trial distances).
@@ -120,13 +121,20 @@ def one_plant(label: str, doc: dict, work: Path, workers: int, with_distances: b
         recovery[name] = {"truth": real, "start": fit["before"], "fitted": fit["after"], "status": fit["status"],
                           "rel_sd": fit["rel_sd"], "error": fit["after"] / real - 1.0, "start_error": fit["before"] / real - 1.0}
     logged = calibration.provenance.get("logged_s")
+    # The twin twice: the plant's own draw of spread and noise, and another (seed + 1000): how much
+    # the twin itself scatters for a design (some gaits are on a knife edge).
+    other = {**doc, "seed": doc["seed"] + 1000}
     with ProcessPoolExecutor(workers) as pool:
         twin = list(pool.map(twin_efficiency, [(doc, d) for d in HELD_OUT]))
+        twin2 = list(pool.map(twin_efficiency, [(other, d) for d in HELD_OUT]))
         calibrated = list(pool.map(sim_efficiency, [(d, calibration.params) for d in HELD_OUT]))
         plain = list(pool.map(sim_efficiency, [(d, None) for d in HELD_OUT]))
-    prediction = [{"design": {"gait": d.gait.to_dict(), "morphology": d.morphology.to_dict()}, "twin": t,
-                   "calibrated": c, "uncalibrated": u, "calibrated_error": c / t - 1.0, "uncalibrated_error": u / t - 1.0}
-                  for d, t, c, u in zip(HELD_OUT, twin, calibrated, plain)]
+    prediction = []
+    for d, t1, t2, c, u in zip(HELD_OUT, twin, twin2, calibrated, plain):
+        t = 0.5 * (t1 + t2)
+        prediction.append({"design": {"gait": d.gait.to_dict(), "morphology": d.morphology.to_dict()}, "twin": t,
+                           "twin_draws": [t1, t2], "twin_scatter": abs(t1 - t2) / t, "calibrated": c,
+                           "uncalibrated": u, "calibrated_error": c / t - 1.0, "uncalibrated_error": u / t - 1.0})
     return {"label": label, "plant": doc, "session_s": session_s, "logged_s": logged, "calibrate_wall_s": wall,
             "calibrate_cpu_s": cpu, "distances": with_distances, "recovery": recovery, "prediction": prediction,
             "notes": json.loads((work / "calibration.json").read_text()).get("notes", [])}
@@ -142,12 +150,13 @@ def print_plant(r: dict) -> None:
         sd = f"{100 * v['rel_sd']:5.1f}%" if v["rel_sd"] is not None else "     -"
         print(f"  {name:24s} {v['truth']:9.4g} {v['start']:9.4g} {v['fitted']:9.4g} {100 * v['start_error']:+8.1f}% "
               f"{100 * v['error']:+7.1f}% {sd}  {v['status']}")
-    print(f"  {'held-out design':44s} {'twin m/J':>9s} {'calibrated':>11s} {'uncalibrated':>13s}")
+    print(f"  {'held-out design':44s} {'twin m/J':>9s} {'twin scatter':>12s} {'calibrated':>11s} {'uncalibrated':>13s}")
     for p in r["prediction"]:
         g, m = p["design"]["gait"], p["design"]["morphology"]
         name = (f"P{g['period_s']:g} d{g['duty_factor']:g} {g['slow_start_deg']:g}..{g['slow_end_deg']:g} / "
                 f"{m['front_wheg_length_mm']:g},{m['back_wheg_length_mm']:g},{m['wheg_thickness_mm']:g}")
-        print(f"  {name:44s} {p['twin']:9.5f} {100 * p['calibrated_error']:+10.1f}% {100 * p['uncalibrated_error']:+12.1f}%")
+        print(f"  {name:44s} {p['twin']:9.5f} {100 * p['twin_scatter']:11.1f}% {100 * p['calibrated_error']:+10.1f}% "
+              f"{100 * p['uncalibrated_error']:+12.1f}%")
 
 
 def plot(results: list[dict], path: Path) -> None:
@@ -214,6 +223,10 @@ def main() -> None:
     unc = [abs(p["uncalibrated_error"]) for r in results for p in r["prediction"]
            if math.isfinite(p["uncalibrated_error"])]
     print(f"\nidentifiable constants within 10 %: {sum(e <= 0.10 for e in fits)} of {len(fits)} (worst {100 * max(fits):.1f} %)")
+    steady = [abs(p["calibrated_error"]) for r in results for p in r["prediction"]
+              if math.isfinite(p["calibrated_error"]) and p["twin_scatter"] <= 0.05]
+    print(f"held-out designs the twin itself reproduces within 5 % (two draws of spread and noise): calibrated "
+          f"within 5 % for {sum(e <= 0.05 for e in steady)} of {len(steady)}")
     print(f"held-out efficiency within 5 %: calibrated {sum(e <= 0.05 for e in cal)} of {len(cal)} (worst "
           f"{100 * max(cal):.1f} %), uncalibrated {sum(e <= 0.05 for e in unc)} of {len(unc)} (worst {100 * max(unc):.1f} %)")
     times = ", ".join(f"{r['calibrate_wall_s']:.0f} s wall / {r['calibrate_cpu_s']:.0f} s CPU" for r in results)
