@@ -4,7 +4,7 @@ Real processes over ptys, as on a robot: ``rhex-hil bus --pty --realtime --twin 
 --distance-socket PATH --power-socket PATH``, ``rhex-robot run`` with a link key, and the laptop's
 ``rhex-codesign trial --distance-cmd`` and ``rhex-codesign refine`` whose distance command is
 ``rhex-hil twin-distance`` (where a tape measure or a tracker stands on a real robot). Trials are
-short (2 s) so the module costs about a minute. Deselect with ``-m "not twin"``.
+short (2 s) so the module costs about half a minute. Deselect with ``-m "not twin"``.
 """
 
 from __future__ import annotations
@@ -75,15 +75,16 @@ def test_a_distance_command_that_prints_no_distance_is_one_line_naming_it(twin_r
     assert len(errors) == 1 and errors[0].startswith("rhex-codesign: error: --distance-cmd")
 
 
+@pytest.mark.slow
 def test_refine_runs_robot_trials_over_the_keyed_link_logs_them_and_resumes(twin_robot):
     robot, work, design, distance_cmd = twin_robot
     out = work / "refined"
-    args = ("refine", "--from", str(design), "--trials", "3", "--seconds", "2", "--sim-trials", "4",
+    args = ("refine", "--from", str(design), "--trials", "2", "--seconds", "2", "--sim-trials", "3",
             "--distance-cmd", distance_cmd, "--workers", "1")
     done = robot.codesign(*args, "--out", str(out), timeout_s=240)
     assert done.returncode == 0, done.stderr[-3000:]
     lines = [json.loads(line) for line in (out / "trials.jsonl").read_text().splitlines()]
-    assert [r["index"] for r in lines] == [0, 1, 2]
+    assert [r["index"] for r in lines] == [0, 1]
     assert lines[0]["proposal"]["kind"] == "simulation's best"
     first = lines[0]["metrics"]
     assert first["distance_m"] > 0.05 and first["energy_j"] > 0 and first["trial_id"] is not None
@@ -91,9 +92,9 @@ def test_refine_runs_robot_trials_over_the_keyed_link_logs_them_and_resumes(twin
     best = json.loads((out / "best.json").read_text())
     assert best["morphology"] == json.loads(design.read_text())["morphology"]  # the whegs stay as installed
     assert (out / "sim_vs_robot.png").stat().st_size > 0 and "Chosen gait" in (out / "report.md").read_text()
-    again = robot.codesign(*args, "--trials", "4", "--resume", str(out), timeout_s=240)
+    again = robot.codesign(*args, "--trials", "3", "--resume", str(out), timeout_s=240)
     assert again.returncode == 0, again.stderr[-3000:]
-    assert len((out / "trials.jsonl").read_text().splitlines()) == 4
+    assert len((out / "trials.jsonl").read_text().splitlines()) == 3
     assert robot.status()["mode"] == "stand"  # the legs stopped, held, after the last trial
 
 
