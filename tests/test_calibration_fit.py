@@ -129,3 +129,24 @@ def test_a_study_simulates_with_its_calibration_and_records_it_in_the_design(tmp
     assert design_of(record, config, "best design").meta["calibration"]["file"] == "c.json"
     with pytest.raises(StudyError, match="goes with the simulator"):
         StudyConfig(calibration=calibration.summary(), evaluator="offboard.opt.synthetic:hartmann_trial")
+
+
+def test_a_campaign_gives_every_study_and_cell_its_calibration(tmp_path):
+    from offboard.campaign.config import CampaignConfig
+
+    calibration = load_calibration(write_calibration(tmp_path / "c.json",
+                                                     document(SimParameters.from_dict({"stall_torque_nm": 0.3}))))
+    config = CampaignConfig(terrains=("flat",), trials=3, calibration=calibration.summary())
+    assert all(s.config.calibration == calibration.summary() for s in config.studies())
+    assert config.trial_kwargs("flat", 0)["params"].stall_torque_nm == 0.3
+
+
+def test_twin_check_refuses_a_bad_plant_or_calibration_before_starting_anything(tmp_path):
+    bad = tmp_path / "plant.json"
+    bad.write_text('{"schema": "rhex-plant/1", "sensor_noise": {"position_deg": -1}}')
+    nominal = str(ROOT / "examples" / "nominal.json")
+    for args, words in [(("--plant", str(bad)), "sensor_noise.position_deg"), (("--calibration", str(bad)), "schema")]:
+        done = subprocess.run([sys.executable, "-m", "hil.cli", "twin-check", nominal, *args], capture_output=True,
+                              text=True, timeout=60, cwd=ROOT)
+        assert done.returncode == 2 and words in done.stderr and len(done.stderr.strip().splitlines()) == 1, \
+            done.stderr
