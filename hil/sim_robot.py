@@ -42,6 +42,7 @@ from hil.sim_time import PortTime, SimClock
 from hil.twin import TwinBus, TwinWorld
 from hil.twin_distance import PoseTrack
 from shared.link import messages
+from shared.link.client import RobotRequests
 from shared.link.errors import LinkTimeoutError, RefusedError
 from shared.mounts import default_mounts
 from shared.schema import Design, Gait
@@ -171,7 +172,7 @@ class SimRobot:
         self.close()
 
 
-class SimClient:
+class SimClient(RobotRequests):
     """``LinkClient``'s requests, answered by a ``SimRobot``."""
 
     def __init__(self, robot: SimRobot) -> None:
@@ -181,24 +182,6 @@ class SimClient:
     def request(self, kind: str, body: dict[str, Any] | None = None) -> dict[str, Any]:
         self._rid += 1
         return self.robot.request(kind, body, self._rid)
-
-    def ping(self) -> dict[str, Any]:
-        return self.request("ping")
-
-    def status(self) -> dict[str, Any]:
-        return self.request("status")
-
-    def push(self, design: Design, force: bool = False) -> dict[str, Any]:
-        return self.request("push", {"design": design.to_dict(), "force": force})
-
-    def set_mode(self, mode: str) -> dict[str, Any]:
-        return self.request("mode", {"mode": mode})
-
-    def trial_start(self, walk: bool = True) -> dict[str, Any]:
-        return self.request("trial_start", {"walk": walk})
-
-    def trial_stop(self) -> dict[str, Any]:
-        return self.request("trial_stop")
 
     def close(self) -> None:
         pass

@@ -41,7 +41,32 @@ class RequestTooLargeError(LinkError, ValueError):
     """A request does not fit one link frame (a design file's own check keeps any valid design inside)."""
 
 
-class LinkClient:
+class RobotRequests:
+    """The robot's request types as methods, over ``request(kind, body)`` that a subclass provides."""
+
+    def request(self, kind: str, body: dict[str, Any] | None = None) -> dict[str, Any]:
+        raise NotImplementedError
+
+    def ping(self) -> dict[str, Any]:
+        return self.request("ping")
+
+    def status(self) -> dict[str, Any]:
+        return self.request("status")
+
+    def push(self, design: Design, force: bool = False) -> dict[str, Any]:
+        return self.request("push", {"design": design.to_dict(), "force": force})
+
+    def set_mode(self, mode: str) -> dict[str, Any]:
+        return self.request("mode", {"mode": mode})
+
+    def trial_start(self, walk: bool = True) -> dict[str, Any]:
+        return self.request("trial_start", {"walk": walk})
+
+    def trial_stop(self) -> dict[str, Any]:
+        return self.request("trial_stop")
+
+
+class LinkClient(RobotRequests):
     def __init__(self, transport: Transport, key: bytes | None = None, timeout_s: float = DEFAULT_TIMEOUT_S,
                  attempts: int = 2) -> None:
         self.transport = transport
@@ -67,26 +92,6 @@ class LinkClient:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
-
-    # Requests.
-
-    def ping(self) -> dict[str, Any]:
-        return self.request("ping")
-
-    def status(self) -> dict[str, Any]:
-        return self.request("status")
-
-    def push(self, design: Design, force: bool = False) -> dict[str, Any]:
-        return self.request("push", {"design": design.to_dict(), "force": force})
-
-    def set_mode(self, mode: str) -> dict[str, Any]:
-        return self.request("mode", {"mode": mode})
-
-    def trial_start(self, walk: bool = True) -> dict[str, Any]:
-        return self.request("trial_start", {"walk": walk})
-
-    def trial_stop(self) -> dict[str, Any]:
-        return self.request("trial_stop")
 
     def logs_list(self, trial_id: int | None = None, after: str | None = None) -> dict[str, Any]:
         """One page of the robot's telemetry files (``files``, ``more``; the next page is ``after`` the last)."""
