@@ -8,13 +8,15 @@ Prints:
    recorder's own ``tick`` call timed alone; the writer thread's CPU per second of log; file bytes
    per minute of walking for each chunk compression (none, zstd, lz4) and what zlib leaves of each
    for the link.
-2. the real runtime at 200 Hz for ``--seconds`` (60) with telemetry off, then on, as processes
-   against ``rhex-hil bus --pty --realtime`` and the simulated power sensor: overruns, skipped
-   ticks, the loop thread's CPU per tick, the rate reached; the log's bytes per minute.
-3. ``rhex-codesign logs pull`` of that log over the pty link paced to 115200 baud
+2. the real runtime at 200 Hz as processes against ``rhex-hil bus --pty --realtime`` and the
+   simulated power sensor, telemetry off and on in ``--rt-rounds`` (3) alternating rounds of
+   ``--round-seconds`` (20) walking, a fresh robot process each: overruns, skipped ticks, the loop
+   thread's CPU per tick, the rate reached, per round and summed; then one recorded ``--seconds``
+   (60) trial: its overruns and the log's bytes per minute.
+3. ``rhex-codesign logs pull`` of that trial's log over the pty link paced to 115200 baud
    (``hil.link_relay.PacedLink``): seconds, bytes on disk and on the wire.
 
-Usage: ``python benchmarks/bench_recorder.py [--seconds 60] [--rounds 6]``. The machine is shared and
+Usage: ``python benchmarks/bench_recorder.py [--seconds 60] [--rounds 6] [--rt-rounds 3]``. The machine is shared and
 noisy: compare the figures of one run with each other.
 """
 
@@ -174,38 +176,65 @@ def sizes(tmp: Path) -> None:
               f"{wire / 1e3:.0f} kB as the link sends it (before base85)")
 
 
-def realtime(seconds: float, tmp: Path) -> None:
+def _walk(hw, tmp: Path, name: str, enabled: bool, seconds: float, trial: bool = False):
+    """One robot process walking ``seconds`` past its start-up ramp: the loop's counters over that span,
+    and (``trial``) the trial id it marked. The robot is left running for the caller to stop."""
+    config = tmp / f"robot-{name}.toml"
+    config.write_text(f"[loop]\nmax_bus_failures = 40\n[telemetry]\nenabled = {'true' if enabled else 'false'}\n")
+    bot = start_robot(hw, tmp / f"state-{name}", start_mode="walk", config=config)
+    try:
+        time.sleep(2.5)  # past the start-up ramp
+        before = bot.status()["loop"]
+        trial_id = None
+        if trial:
+            with bot.client() as client:
+                trial_id = client.trial_start(walk=True)["trial_id"]
+                time.sleep(seconds)
+                client.trial_stop()
+        else:
+            time.sleep(seconds)
+        status = bot.status()
+    except BaseException:
+        bot.service.stop()
+        raise
+    loop = status["loop"]
+    counts = {"overruns": loop["overruns"] - before["overruns"],
+              "skipped": loop["skipped_ticks"] - before["skipped_ticks"],
+              "cpu_ms": loop["cpu_per_tick_ms"], "rate_hz": loop["rate_reached_hz"],
+              "faults": [f["kind"] for f in status["faults"]], "mode": status["mode"]}
+    return bot, counts, status, trial_id
+
+
+def realtime(seconds: float, rounds: int, round_s: float, tmp: Path) -> None:
+    """Overruns with recording off and on in alternating rounds (one fresh robot process each), so that
+    the shared machine's load falls on both alike; then one ``seconds`` trial recorded and pulled."""
     hw = start_simulated_hardware(tmp / "hw")
     try:
-        for label, enabled in (("off", "false"), ("on", "true")):
-            config = tmp / f"robot-{label}.toml"
-            config.write_text(f"[loop]\nmax_bus_failures = 40\n[telemetry]\nenabled = {enabled}\n")
-            state = tmp / f"state-{label}"
-            bot = start_robot(hw, state, start_mode="walk", config=config)
-            try:
-                time.sleep(2.5)  # past the start-up ramp
-                before = bot.status()["loop"]
-                with bot.client() as client:
-                    trial_id = client.trial_start(walk=True)["trial_id"]
-                    time.sleep(seconds)
-                    client.trial_stop()
-                status = bot.status()
-                loop = status["loop"]
-                print(f"real time, telemetry {label}: {seconds:g} s at 200 Hz: overruns "
-                      f"{loop['overruns'] - before['overruns']}, skipped ticks "
-                      f"{loop['skipped_ticks'] - before['skipped_ticks']}, loop-thread CPU per tick "
-                      f"{loop['cpu_per_tick_ms']:.3f} ms (last 2000 ticks), rate reached {loop['rate_reached_hz']} Hz, "
-                      f"mode {status['mode']}, faults {[f['kind'] for f in status['faults']] or 'none'}")
-                if label == "on":
-                    rec = status["recorder"]
-                    files = sorted((state / "telemetry").glob(f"*-trial{trial_id}.mcap"))
-                    size = sum(p.stat().st_size for p in files)
-                    print(f"log of the {seconds:g} s trial: {len(files)} file(s), {size / 1e3:.0f} kB: "
-                          f"{size / (seconds / 60) / 1e3:.0f} kB per minute; {rec['records']} records so far, "
-                          f"{rec['dropped_records']} dropped")
-                    pull(bot, trial_id, size, seconds, tmp)
-            finally:
+        totals = {"off": [0, 0, 0.0], "on": [0, 0, 0.0]}
+        for r in range(rounds):
+            for label in ("off", "on"):
+                bot, c, _, _ = _walk(hw, tmp, f"{label}{r}", label == "on", round_s)
                 bot.service.stop()
+                totals[label][0] += c["overruns"]
+                totals[label][1] += c["skipped"]
+                totals[label][2] += c["cpu_ms"] / rounds
+                print(f"round {r + 1}, telemetry {label}: {round_s:g} s at 200 Hz: overruns {c['overruns']}, "
+                      f"skipped ticks {c['skipped']}, loop-thread CPU per tick {c['cpu_ms']:.3f} ms, "
+                      f"rate {c['rate_hz']} Hz, mode {c['mode']}, faults {c['faults'] or 'none'}")
+        for label, (over, skipped, cpu) in totals.items():
+            print(f"real time, telemetry {label}, {rounds} rounds, {rounds * round_s:g} s in all: overruns {over}, "
+                  f"skipped ticks {skipped}, mean loop-thread CPU per tick {cpu:.3f} ms")
+        bot, c, status, trial_id = _walk(hw, tmp, "trial", True, seconds, trial=True)
+        try:
+            rec = status["recorder"]
+            files = sorted((tmp / "state-trial" / "telemetry").glob(f"*-trial{trial_id}.mcap"))
+            size = sum(p.stat().st_size for p in files)
+            print(f"recorded trial, {seconds:g} s: overruns {c['overruns']}, skipped ticks {c['skipped']}; "
+                  f"log {len(files)} file(s), {size / 1e3:.0f} kB: {size / (seconds / 60) / 1e3:.0f} kB per minute; "
+                  f"{rec['records']} records so far, {rec['dropped_records']} dropped")
+            pull(bot, trial_id, size, seconds, tmp)
+        finally:
+            bot.service.stop()
     finally:
         hw.close()
 
@@ -229,7 +258,9 @@ def pull(bot, trial_id: int, on_disk: int, seconds: float, tmp: Path) -> None:
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--seconds", type=float, default=60.0, help="real-time walking per run (default 60)")
+    parser.add_argument("--seconds", type=float, default=60.0, help="the recorded and pulled trial (default 60)")
+    parser.add_argument("--rt-rounds", type=int, default=3, help="alternating off/on real-time rounds (default 3)")
+    parser.add_argument("--round-seconds", type=float, default=20.0, help="walking per real-time round (default 20)")
     parser.add_argument("--rounds", type=int, default=6, help="in-process off/on rounds (default 6)")
     parser.add_argument("--ticks", type=int, default=2000, help="ticks per round (default 2000)")
     parser.add_argument("--realtime-only", action="store_true", help="only parts 2 and 3 (the processes)")
@@ -239,7 +270,7 @@ def main() -> int:
         if not args.realtime_only:
             loop_cpu(args.rounds, args.ticks, tmp)
             sizes(tmp)
-        realtime(args.seconds, tmp)
+        realtime(args.seconds, args.rt_rounds, args.round_seconds, tmp)
     return 0
 
 

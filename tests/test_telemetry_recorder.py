@@ -401,3 +401,79 @@ def test_a_file_cut_anywhere_reads_up_to_its_last_complete_chunk(rig, tmp_path):
         assert len(log.ticks) >= previous  # more bytes never read as fewer ticks
         previous = len(log.ticks)
         assert [t.t_s for t in log.ticks] == [t.t_s for t in full.ticks[:len(log.ticks)]]
+
+
+def _wait_until(predicate, timeout_s: float = 3.0) -> bool:
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if predicate():
+            return True
+        time.sleep(0.005)
+    return predicate()
+
+
+def test_in_real_time_the_writer_encodes_only_while_the_loop_sleeps(tmp_path, monkeypatch):
+    from firmware_py.telemetry import recorder as recorder_module
+
+    monkeypatch.setattr(recorder_module, "WINDOW_WAIT_S", 10.0)  # no writing regardless, for this test
+    rec = Recorder(TelemetryConfig(), tmp_path / "tel", default_mounts(RobotConfig().zero_offsets_rad),
+                   poll_s=0.005).start()
+    try:
+        rec.idle_until(time.monotonic() - 1.0)  # the loop is awake: its last sleep has ended
+        for k in range(5):
+            rec.event("mode", float(k), mode="walk", previous="stand")
+        time.sleep(0.3)
+        assert rec.records == 0 and rec.status()["queued"] == 5
+        rec.idle_until(time.monotonic() + 0.5)  # it sleeps for half a second: the writer's window
+        assert _wait_until(lambda: rec.records == 5)
+    finally:
+        rec.close()
+
+
+def test_a_loop_that_never_sleeps_still_gets_its_records_written(tmp_path, monkeypatch):
+    from firmware_py.telemetry import recorder as recorder_module
+
+    monkeypatch.setattr(recorder_module, "WINDOW_WAIT_S", 0.05)
+    rec = Recorder(TelemetryConfig(), tmp_path / "tel", default_mounts(RobotConfig().zero_offsets_rad),
+                   poll_s=0.005).start()
+    try:
+        rec.idle_until(time.monotonic() - 1.0)  # overrunning every tick: no sleep, so no window
+        for k in range(3):
+            rec.event("mode", float(k), mode="walk", previous="stand")
+        assert _wait_until(lambda: rec.records == 3)
+        assert rec.flush()
+    finally:
+        rec.close()
+
+
+def test_the_loop_tells_its_recorder_each_deadline_before_it_sleeps():
+    from firmware_py.runtime.timing import FixedRateTimer
+
+    now = [0.0]
+    heard: list[float] = []
+
+    def sleep(s: float) -> None:
+        heard.append(("slept", s))
+        now[0] += s
+
+    timer = FixedRateTimer(100.0, clock=lambda: now[0], sleep=sleep)
+    timer.on_sleep = lambda deadline: heard.append(("deadline", deadline))
+    timer.wait()
+    now[0] += 0.002
+    timer.wait()
+    now[0] += 0.02  # an overrun: no sleep, so nothing to hear
+    timer.wait()
+    assert heard[0] == ("deadline", pytest.approx(0.01)) and heard[1][0] == "slept" and len(heard) == 2
+
+
+def test_the_control_loop_passes_each_sleep_to_whichever_recorder_it_has(rig):
+    r = rig()
+    heard = []
+
+    class Listening:
+        def idle_until(self, deadline):
+            heard.append(deadline)
+
+    r.rt.loop.recorder = Listening()
+    r.rt.loop.timer.on_sleep(12.5)
+    assert heard == [12.5]

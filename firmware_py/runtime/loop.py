@@ -71,6 +71,7 @@ class ControlLoop:
                                           config.controller_settings)
         self.commands = CommandQueue()
         self.timer = FixedRateTimer(config.rate_hz, clock, sleep)
+        self.timer.on_sleep = self._sleeping_until
         self.battery = BatteryMonitor(config.battery_min_v, config.battery_debounce_s)
         self.watchdog = StallWatchdog(config.stall_periods / config.rate_hz, self._watchdog_stop, clock)
         self.leg_stall = LegStallDetector(len(self.ids), config.gains.full_speed_rad_s, config.gains.tick_s)
@@ -127,6 +128,10 @@ class ControlLoop:
             safe = self.safe_stop()
             self.commands.fail_pending(Refusal(messages.INTERNAL, "the runtime is shutting down"))
         return safe
+
+    def _sleeping_until(self, deadline: float) -> None:
+        # The recorder's writer works while the loop sleeps (it may be swapped, so looked up each time).
+        self.recorder.idle_until(deadline)
 
     def request_shutdown(self) -> None:
         """Ask the loop to end (safe from a signal handler or another thread)."""

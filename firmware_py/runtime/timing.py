@@ -4,8 +4,9 @@ Deadline ``k`` is ``start + k * period``, computed from the start, never from th
 so the rate cannot drift. ``wait`` sleeps until the next deadline (a plain sleep: no busy wait
 burning a core). A tick whose work ran past the next deadline is an *overrun*; if it ran past
 several, the deadlines already gone are *skipped* (counted) rather than run back to back, so a
-stall is followed by ticks on the same grid, not a burst. Clock and sleep are injected, so the
-logic is tested without real time.
+stall is followed by ticks on the same grid, not a burst. ``on_sleep`` hears each deadline just
+before the sleep towards it (the flight recorder writes only then). Clock and sleep are injected,
+so the logic is tested without real time.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ class FixedRateTimer:
         self.rate_hz = rate_hz
         self.clock = clock
         self.sleep = sleep
+        self.on_sleep: Callable[[float], None] | None = None
         self.start_s: float | None = None
         self.k = 0
         self.ticks = 0
@@ -53,6 +55,8 @@ class FixedRateTimer:
                     self.k += behind
                     deadline = self.start_s + self.k * self.period_s
             else:
+                if self.on_sleep is not None:
+                    self.on_sleep(deadline)
                 self.sleep(deadline - now)
                 now = self.clock()
         i = self._n % JITTER_WINDOW

@@ -5,7 +5,11 @@ them): each appends one small tuple to a deque and returns, so recording costs t
 microseconds and never waits for the disk. A writer thread (``telemetry-writer``) wakes every
 ``POLL_S``, encodes what has queued (``shared.telemetry_format``) into the open
 ``McapLogFile``, and every ``flush_s`` closes the chunk and fsyncs it, which bounds what a SIGKILL
-or a power cut loses. Files rotate every ``rotate_s`` seconds of records, at ``rotate_bytes``, and
+or a power cut loses. In real time the writer works only while the loop sleeps: before each
+sleep the loop tells it the next deadline (``idle_until``), and the writer stops
+``WINDOW_MARGIN_S`` short of it, so the loop never wakes to find the GIL held by encoding (a
+loop that never sleeps, overrunning every tick, or none at all, gets its records written after
+``WINDOW_WAIT_S`` regardless). Files rotate every ``rotate_s`` seconds of records, at ``rotate_bytes``, and
 at each trial start and stop (a trial's records are in the files named after it), and the folder
 is kept under ``max_total_bytes`` by deleting the oldest.
 
@@ -46,6 +50,12 @@ RETRY_S = 30.0
 BATCH = 40
 #: The writer thread's nice value (the loop's is the process's).
 WRITER_NICE = 10
+#: The writer stops this long before the loop's next deadline (a record takes 20-90 us to encode).
+WINDOW_MARGIN_S = 0.0007
+#: What must be left of the loop's sleep to start closing a chunk (about 1 ms, its fsync free of the GIL).
+SYNC_WINDOW_S = 0.0015
+#: How long the writer waits for the loop to sleep before it writes anyway.
+WINDOW_WAIT_S = 0.02
 
 _TICK, _HEALTH, _POWER, _EVENT = range(4)
 
@@ -60,6 +70,9 @@ class NullRecorder:
         self._lock = threading.Lock()
 
     def tick(self, loop: Any, t: float, tick: int, read: bool) -> None:
+        pass
+
+    def idle_until(self, deadline: float) -> None:
         pass
 
     def health(self, t: float, health: Any) -> None:
@@ -144,6 +157,11 @@ class Recorder:
         self._sync_wanted = threading.Event()
         self._synced = threading.Event()
         self._thread: threading.Thread | None = None
+        #: The loop's sleep windows pace the writer only on the real clock (simulated time has no sleep).
+        self._real_time = clock is time.monotonic
+        self._idle_until: float | None = None
+        self._writer_waiting = False
+        self._window = threading.Event()
 
     # ------------------------------------------------------------------ the loop's side (loop thread)
 
@@ -164,6 +182,12 @@ class Recorder:
         queue.append((_TICK, t, tick, controller.mode, controller.trajectory.gait,
                       last[1] if last is not None and last[0] == t else None,
                       loop.readings if read else None, loop.commanded, flags))
+
+    def idle_until(self, deadline: float) -> None:
+        """The loop is about to sleep until ``deadline`` (this recorder's clock): the writer may work till then."""
+        self._idle_until = deadline
+        if self._writer_waiting:
+            self._window.set()
 
     def health(self, t: float, health: Any) -> None:
         self._put((_HEALTH, t, health))
@@ -280,6 +304,8 @@ class Recorder:
                 now = time.monotonic()
                 wanted = self._sync_wanted.is_set()
                 if self.file is not None and (now >= next_sync or stopping or wanted):
+                    if not (stopping or wanted):
+                        self._wait_for_window(SYNC_WINDOW_S)
                     self._sync()
                     next_sync = now + self.config.flush_s
                 if wanted:
@@ -293,10 +319,35 @@ class Recorder:
             if stopping:
                 return
 
+    def _wait_for_window(self, needed_s: float = WINDOW_MARGIN_S) -> None:
+        """Return while the loop sleeps with ``needed_s`` of its sleep left (at once off the real clock,
+        or when the loop has not slept for ``WINDOW_WAIT_S``)."""
+        if not self._real_time or self._idle_until is None:
+            return
+        deadline = self._idle_until
+        if self.clock() < deadline - needed_s:
+            return
+        self._window.clear()
+        self._writer_waiting = True
+        try:
+            while True:
+                if self._idle_until != deadline:  # the loop went to sleep again since we looked
+                    deadline = self._idle_until
+                    if self.clock() < deadline - needed_s:
+                        return
+                if not self._window.wait(WINDOW_WAIT_S) or self._stop.is_set():
+                    return
+                self._window.clear()
+        finally:
+            self._writer_waiting = False
+
     def _drain(self) -> None:
         queue = self._queue
         n = 0
+        urgent = self._sync_wanted.is_set() or self._stop.is_set()
         while queue:
+            if not urgent:
+                self._wait_for_window()
             item = queue.popleft()
             if self.file is None:
                 self.unrecorded += 1
@@ -307,7 +358,7 @@ class Recorder:
                 self._disable(exc, f"write to {self.file_name} failed")
             n += 1
             if n % BATCH == 0:
-                time.sleep(0)  # hand the GIL to the control loop between batches
+                time.sleep(0)  # hand the GIL over between batches (the link's thread, off the real clock the loop)
 
     def _handle(self, item: tuple[Any, ...]) -> None:
         kind = item[0]
