@@ -202,7 +202,7 @@ class ControlLoop:
         if alerted:
             self._servo_alert(alerted, t)
             return
-        stalled = self.leg_stall.update(self.commanded, readings)
+        stalled = self.leg_stall.update(self.commanded, readings, self.controller.mode is Mode.STAND)
         if stalled:
             names = ", ".join(self.servo_name(self.ids[i]) for i in stalled)
             self.latch("stall", f"{names}: commanded to turn but not moving", t)

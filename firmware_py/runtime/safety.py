@@ -151,48 +151,100 @@ class LegStallDetector:
 
     Since the leg's reading last changed (any step of the 0.29 deg sensor), the motion its commands
     asked for beyond the gearbox's dead band ((|output ratio| - ``dead_band_ratio``) x
-    ``full_speed_rad_s`` x tick; a command inside the band may rightly leave the shaft still, as a
-    leg holding its stand pose does) is summed; at ``min_commanded_rad`` the leg is stalled. Measured on the digital twin (``benchmarks/stall_margin.py``: the nominal and
-    ten optimised designs on flat, rough, stairs and the ramp, start-up included), a working leg
-    was asked for at most 6.0 deg beyond the dead band without its reading changing (the nominal
-    pushing into the ramp), so the threshold is 1.5 times that; a jammed leg reads the same value
-    throughout. The dead band, 0.08 of full speed, sits above the model's Coulomb friction (about
-    0.06 of the drive at 7.4 V). Inside
-    its blind arc a leg cannot be seen to stop, so there the check is the time blind: a leg whose
-    commands since it went blind would have carried it across the arc ``blind_factor`` times over
-    is stalled (a slow motor on a sagging battery crosses it on 1.4 times its commanded motion).
+    ``full_speed_rad_s`` x tick; a command inside the band may rightly leave the shaft still) is
+    summed; at ``min_commanded_rad``, the leg still for at least ``min_still_s``, it is stalled.
+    Measured on the digital twin (``benchmarks/stall_margin.py``: the nominal and ten optimised
+    designs on flat, rough, stairs and the ramp, start-up included), a working leg was asked for at
+    most 6.0 deg beyond the dead band without its reading changing, so the threshold is 1.5 times
+    that; a jammed leg reads the same value throughout. The dead band, 0.08 of full speed, sits
+    above the model's Coulomb friction (about 0.06 of the drive at 7.4 V). The 60 ms: on rough
+    ground a wheg catches on a stone for up to 45 ms at 40 % drive before it climbs over (the twin
+    with a 28 % weaker motor), which a jammed leg outlasts. A leg holding its stand pose has the
+    dead band ``hold_dead_band_ratio`` (0.35, a pose error of 35 deg at the stand gain): a wheg
+    propped on a stone, or a weak motor that cannot lift its share of the body, pushes at a third of
+    the drive or less and draws a third of the stall current, which the servo bears; a leg forced
+    further from its pose than that is counted as in walking.
+
+    Inside its blind arc a leg cannot be seen to stop, so there the check is the time blind, scaled
+    by how fast this leg has really been turning: while visible, each leg's *speed efficiency*
+    (measured motion over commanded motion, an average over the last few dozen readings) is
+    learnt, and a leg whose commands since it went blind, times that efficiency, would have carried
+    it across the arc ``blind_factor`` times over is stalled. A weak motor or a sagging battery
+    turns slower than commanded everywhere, so its longer crossing is expected; on the twin the
+    crossing took at most 1.18 times the arc by that measure, whether the motors were nominal or 40 %
+    slow (raw commanded motion: up to 2.3 arcs). Until a leg has been seen to move, its efficiency is
+    taken as ``initial_efficiency``.
     """
+
+    #: Weight of each new efficiency sample; a sample needs this much commanded motion behind it.
+    EFFICIENCY_WEIGHT = 0.05
+    EFFICIENCY_SAMPLE_RAD = math.radians(1.0)
+    EFFICIENCY_RANGE = (0.25, 1.5)
 
     def __init__(self, legs: int, full_speed_rad_s: float, tick_s: float,
                  min_commanded_rad: float = math.radians(9.0), max_motion_rad: float = math.radians(0.1),
-                 blind_arc_rad: float = DEAD_ZONE_HALF_WIDTH_RAD * 2.0, blind_factor: float = 2.5,
-                 dead_band_ratio: float = 0.08) -> None:
+                 blind_arc_rad: float = DEAD_ZONE_HALF_WIDTH_RAD * 2.0, blind_factor: float = 2.0,
+                 dead_band_ratio: float = 0.08, hold_dead_band_ratio: float = 0.35,
+                 initial_efficiency: float = 0.4, min_still_s: float = 0.06) -> None:
         self.rad_per_ratio = full_speed_rad_s * tick_s
+        self.min_still_ticks = max(1, round(min_still_s / tick_s))
         self.dead_band_ratio = dead_band_ratio
+        self.hold_dead_band_ratio = hold_dead_band_ratio
         self.min_commanded_rad = min_commanded_rad
         self.max_motion_rad = max_motion_rad
         self.blind_limit_rad = blind_arc_rad * blind_factor
+        self.initial_efficiency = initial_efficiency
         self._anchor: list[float | None] = [None] * legs
         self._asked = [0.0] * legs
+        self._raw = [0.0] * legs           # all commanded motion since the anchor, for the efficiency
+        self._still = [0] * legs           # ticks since the anchor
+        self.efficiency = [initial_efficiency] * legs
+        self._seen = [False] * legs
 
     def reset(self) -> None:
+        """Forget the anchors (after a pause or a fault); the learnt efficiencies stay."""
         self._anchor = [None] * len(self._anchor)
         self._asked = [0.0] * len(self._asked)
+        self._raw = [0.0] * len(self._raw)
+        self._still = [0] * len(self._still)
 
-    def update(self, commanded: list[float], readings: list[float | None]) -> list[int]:
-        """Feed the ratios written last tick and the readings taken since; returns stalled leg indices."""
+    def _learn(self, i: int, moved_rad: float) -> None:
+        commanded = self._raw[i]
+        if commanded < self.EFFICIENCY_SAMPLE_RAD:
+            return
+        lo, hi = self.EFFICIENCY_RANGE
+        sample = min(hi, max(lo, moved_rad / commanded))
+        if self._seen[i]:
+            self.efficiency[i] += self.EFFICIENCY_WEIGHT * (sample - self.efficiency[i])
+        else:
+            self.efficiency[i], self._seen[i] = sample, True
+
+    def update(self, commanded: list[float], readings: list[float | None], holding: bool = False) -> list[int]:
+        """Feed the ratios written last tick and the readings taken since; returns stalled leg indices.
+        ``holding``: the legs hold a pose (stand), where the dead band is ``hold_dead_band_ratio``."""
         stalled = []
-        anchors, asked = self._anchor, self._asked
+        dead_band = self.hold_dead_band_ratio if holding else self.dead_band_ratio
+        anchors, asked, raw, still = self._anchor, self._asked, self._raw, self._still
         for i, (ratio, reading) in enumerate(zip(commanded, readings)):
             anchor = anchors[i]
-            if (reading is None) != (anchor is None) or (
-                    reading is not None and abs(wrap_angle(reading - anchor)) > self.max_motion_rad):
-                anchors[i], asked[i] = reading, 0.0  # it moved, or went into or out of the blind arc
+            step = abs(ratio) * self.rad_per_ratio
+            if (reading is None) != (anchor is None):
+                anchors[i], asked[i], raw[i], still[i] = reading, 0.0, 0.0, 0  # into or out of the blind arc
                 continue
+            if reading is not None and abs(moved := wrap_angle(reading - anchor)) > self.max_motion_rad:
+                raw[i] += step
+                self._learn(i, abs(moved))
+                anchors[i], asked[i], raw[i], still[i] = reading, 0.0, 0.0, 0
+                continue
+            raw[i] += step
+            still[i] += 1
             if reading is None:
-                asked[i] += abs(ratio) * self.rad_per_ratio  # crossing the blind arc: all of it counts
-            elif abs(ratio) > self.dead_band_ratio:
-                asked[i] += (abs(ratio) - self.dead_band_ratio) * self.rad_per_ratio
-            if asked[i] >= (self.blind_limit_rad if reading is None else self.min_commanded_rad):
-                stalled.append(i)
+                asked[i] += step  # crossing the blind arc: all of it counts
+                if asked[i] * self.efficiency[i] >= self.blind_limit_rad:
+                    stalled.append(i)
+            else:
+                if abs(ratio) > dead_band:
+                    asked[i] += (abs(ratio) - dead_band) * self.rad_per_ratio
+                if asked[i] >= self.min_commanded_rad and still[i] >= self.min_still_ticks:
+                    stalled.append(i)
         return stalled
