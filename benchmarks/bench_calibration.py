@@ -13,14 +13,15 @@ of 0.1 deg and 5 mA, a body 5 g heavier):
    children included);
 3. each fitted constant against the plant's, with its reported status and standard error;
 4. five designs the fit did not see (other whegs and gaits): the twin's efficiency (a 10 s trial
-   from standing through the runtime's power path and the twin's own distance; the mean of the
-   plant's own draw of spread and noise and one other draw, whose difference is the twin's own
-   scatter for that design) against ``evaluate`` with the calibration and without it.
+   from standing through the runtime's power path and the twin's own distance; the mean of
+   ``--draws`` (4) draws of the plant's spread and noise, as a robot's trial is repeated, whose
+   range is the twin's own scatter for that design) against ``evaluate`` with the calibration and
+   without it.
 
 ``--ground`` adds one plant whose ground friction is 0.8 of the terrain's as well, calibrated
 with ``--distances`` (the twin's measured trial distances).
 
-Usage: ``python benchmarks/bench_calibration.py [--plants 3] [--seed 0] [--workers 2] [--ground] [--out DIR]``
+Usage: ``python benchmarks/bench_calibration.py [--plants 3] [--seed 0] [--workers 2] [--draws 4] [--ground] [--out DIR]``
 Prints the tables and writes ``results.json`` and ``calibration_bench.png`` into ``--out``.
 """
 
@@ -90,7 +91,7 @@ def sim_efficiency(args) -> float:
     return evaluate(design, "flat", TRIAL_S, params=params)["efficiency_m_per_j"]
 
 
-def one_plant(label: str, doc: dict, work: Path, workers: int, with_distances: bool) -> dict:
+def one_plant(label: str, doc: dict, work: Path, workers: int, with_distances: bool, draws: int) -> dict:
     work.mkdir(parents=True, exist_ok=True)
     (work / "plant.json").write_text(json.dumps(doc, indent=1))
     t0 = time.perf_counter()
@@ -121,20 +122,22 @@ def one_plant(label: str, doc: dict, work: Path, workers: int, with_distances: b
         recovery[name] = {"truth": real, "start": fit["before"], "fitted": fit["after"], "status": fit["status"],
                           "rel_sd": fit["rel_sd"], "error": fit["after"] / real - 1.0, "start_error": fit["before"] / real - 1.0}
     logged = calibration.provenance.get("logged_s")
-    # The twin twice: the plant's own draw of spread and noise, and another (seed + 1000): how much
-    # the twin itself scatters for a design (some gaits are on a knife edge).
-    other = {**doc, "seed": doc["seed"] + 1000}
+    # The twin ``draws`` times, as a robot's trial is repeated: the plant's own draw of spread and
+    # noise, then others (seed + 1000 k); the spread of the draws is the twin's own scatter for a
+    # design (some gaits are on a knife edge), the mean what is predicted.
+    jobs = [({**doc, "seed": doc["seed"] + 1000 * k}, d) for d in HELD_OUT for k in range(draws)]
     with ProcessPoolExecutor(workers) as pool:
-        twin = list(pool.map(twin_efficiency, [(doc, d) for d in HELD_OUT]))
-        twin2 = list(pool.map(twin_efficiency, [(other, d) for d in HELD_OUT]))
+        measured = list(pool.map(twin_efficiency, jobs))
         calibrated = list(pool.map(sim_efficiency, [(d, calibration.params) for d in HELD_OUT]))
         plain = list(pool.map(sim_efficiency, [(d, None) for d in HELD_OUT]))
     prediction = []
-    for d, t1, t2, c, u in zip(HELD_OUT, twin, twin2, calibrated, plain):
-        t = 0.5 * (t1 + t2)
+    for i, (d, c, u) in enumerate(zip(HELD_OUT, calibrated, plain)):
+        values = [v for v in measured[i * draws:(i + 1) * draws] if math.isfinite(v)]
+        t = sum(values) / len(values) if values else float("nan")
         prediction.append({"design": {"gait": d.gait.to_dict(), "morphology": d.morphology.to_dict()}, "twin": t,
-                           "twin_draws": [t1, t2], "twin_scatter": abs(t1 - t2) / t, "calibrated": c,
-                           "uncalibrated": u, "calibrated_error": c / t - 1.0, "uncalibrated_error": u / t - 1.0})
+                           "twin_draws": values, "twin_scatter": (max(values) - min(values)) / t if values else float("nan"),
+                           "calibrated": c, "uncalibrated": u, "calibrated_error": c / t - 1.0,
+                           "uncalibrated_error": u / t - 1.0})
     return {"label": label, "plant": doc, "session_s": session_s, "logged_s": logged, "calibrate_wall_s": wall,
             "calibrate_cpu_s": cpu, "distances": with_distances, "recovery": recovery, "prediction": prediction,
             "notes": json.loads((work / "calibration.json").read_text()).get("notes", [])}
@@ -201,6 +204,7 @@ def main() -> None:
     parser.add_argument("--plants", type=int, default=3)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--draws", type=int, default=4, help="twin trials per held-out design (default 4)")
     parser.add_argument("--ground", action="store_true", help="also a plant with the ground's friction off")
     parser.add_argument("--out", default="runs/bench-calibration")
     args = parser.parse_args()
@@ -209,12 +213,13 @@ def main() -> None:
     results = []
     for k in range(args.plants):
         seed = args.seed + k
-        results.append(one_plant(f"plant {seed}", plant_doc(seed), out / f"plant-{seed}", args.workers, False))
+        results.append(one_plant(f"plant {seed}", plant_doc(seed), out / f"plant-{seed}", args.workers, False,
+                                 args.draws))
         print_plant(results[-1])
     if args.ground:
         seed = args.seed + args.plants
         results.append(one_plant(f"plant {seed} + ground 0.8", plant_doc(seed, ground=0.8), out / f"plant-{seed}-ground",
-                                 args.workers, True))
+                                 args.workers, True, args.draws))
         print_plant(results[-1])
     (out / "results.json").write_text(json.dumps(results, indent=1))
     plot(results, out / "calibration_bench.png")
@@ -225,7 +230,7 @@ def main() -> None:
     print(f"\nidentifiable constants within 10 %: {sum(e <= 0.10 for e in fits)} of {len(fits)} (worst {100 * max(fits):.1f} %)")
     steady = [abs(p["calibrated_error"]) for r in results for p in r["prediction"]
               if math.isfinite(p["calibrated_error"]) and p["twin_scatter"] <= 0.05]
-    print(f"held-out designs the twin itself reproduces within 5 % (two draws of spread and noise): calibrated "
+    print(f"held-out designs the twin itself reproduces within 5 % (range of its draws): calibrated "
           f"within 5 % for {sum(e <= 0.05 for e in steady)} of {len(steady)}")
     print(f"held-out efficiency within 5 %: calibrated {sum(e <= 0.05 for e in cal)} of {len(cal)} (worst "
           f"{100 * max(cal):.1f} %), uncalibrated {sum(e <= 0.05 for e in unc)} of {len(unc)} (worst {100 * max(unc):.1f} %)")

@@ -31,7 +31,6 @@ damping, gear friction and inertia in MuJoCo, and each servo's energy from its o
 
 from __future__ import annotations
 
-import json
 import math
 import random
 from collections.abc import Mapping, Sequence
@@ -41,6 +40,7 @@ from typing import Any
 
 from offboard.sim.materials import MOTOR_FIELDS, NOMINAL, ParameterError, SimParameters
 from offboard.sim.plant import RobotPlant
+from shared import json_limits
 from shared.legs import LEGS
 from shared.schema import Design
 from shared.xl320_motor import MotorSpec, MotorSpecError, drive_torque, idle_power, servo_group_powers, supply_power
@@ -236,7 +236,7 @@ def load_plant_file(path: str | Path) -> PlantFile:
     except OSError as exc:
         raise PlantFileError(f"{path}: cannot read the plant file: {exc.strerror or exc}") from None
     try:
-        obj = json.loads(text)
+        obj = json_limits.loads(text)
     except ValueError as exc:
         raise PlantFileError(f"{path}: not JSON: {exc}") from None
     return plant_from_dict(obj, str(path))

@@ -78,7 +78,7 @@ def read_telemetry(path: str | os.PathLike[str]) -> list[dict[str, Any]]:
     for text in Path(path).read_text(encoding="utf-8", errors="replace").splitlines():
         try:
             samples.append(json.loads(text))
-        except ValueError:
+        except (ValueError, RecursionError):
             continue  # a line cut short when the bus was stopped
     return twin_samples(samples)
 

@@ -81,6 +81,7 @@ def test_optional_fields_take_their_defaults():
     ('kind = "flat"\nfriction = 0.8\nname = ""\n', "name: must be a non-empty string"),
     ('kind = "flat"\nfriction = 0.8\n[extra]\n', "extra: unknown field"),
     ('kind = flat\n', "not a valid TOML file"),
+    ('kind = "flat"\nfriction = 0.8\ndeep = ' + "[" * 5000 + "]" * 5000 + "\n", "nested too deeply"),
 ])
 def test_each_mistake_is_refused_naming_the_field(text, message, tmp_path):
     path = tmp_path / "bad.toml"

@@ -294,7 +294,7 @@ def read_distances(path: str | Path) -> dict[int, float]:
     """Measured trial distances: a JSON object of trial id to metres, or JSON lines each with a
     ``trial_id`` and a ``distance_m`` (at the top or under ``metrics``: ``rhex-codesign trial --json``
     output, a refinement's ``trials.jsonl``). ``SegmentError`` naming the line otherwise."""
-    import json
+    from shared import json_limits
 
     path = Path(path)
     try:
@@ -313,7 +313,7 @@ def read_distances(path: str | Path) -> dict[int, float]:
         out[trial] = float(metres)
 
     try:
-        whole = json.loads(text)
+        whole = json_limits.loads(text)
     except ValueError:
         whole = None
     if isinstance(whole, dict) and "trial_id" not in whole:
@@ -323,9 +323,9 @@ def read_distances(path: str | Path) -> dict[int, float]:
     lines = [whole] if isinstance(whole, dict) else [line for line in text.splitlines() if line.strip()]
     for number, line in enumerate(lines, 1):
         try:
-            obj = json.loads(line) if isinstance(line, str) else line
-        except ValueError:
-            raise SegmentError(f"{path}:{number}: not JSON") from None
+            obj = json_limits.loads(line) if isinstance(line, str) else line
+        except ValueError as exc:
+            raise SegmentError(f"{path}:{number}: not JSON: {exc}") from None
         if not isinstance(obj, dict):
             raise SegmentError(f"{path}:{number}: expected an object with trial_id and distance_m")
         inner = obj.get("metrics") if isinstance(obj.get("metrics"), dict) else obj

@@ -236,6 +236,8 @@ def loads(text: str, source: str = "terrain", default_name: str | None = None,
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise TerrainError(f"{source}: not a valid TOML file: {exc}") from None
+    except RecursionError:
+        raise TerrainError(f"{source}: not a valid TOML file: arrays or tables nested too deeply") from None
     return spec_from_dict(raw, source, default_name, base_dir)
 
 
