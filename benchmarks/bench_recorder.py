@@ -211,6 +211,7 @@ def realtime(seconds: float, rounds: int, round_s: float, tmp: Path) -> None:
     hw = start_simulated_hardware(tmp / "hw")
     try:
         totals = {"off": [0, 0, 0.0], "on": [0, 0, 0.0]}
+        per_round: dict[str, list[int]] = {"off": [], "on": []}
         for r in range(rounds):
             for label in ("off", "on"):
                 bot, c, _, _ = _walk(hw, tmp, f"{label}{r}", label == "on", round_s)
@@ -218,12 +219,17 @@ def realtime(seconds: float, rounds: int, round_s: float, tmp: Path) -> None:
                 totals[label][0] += c["overruns"]
                 totals[label][1] += c["skipped"]
                 totals[label][2] += c["cpu_ms"] / rounds
+                per_round[label].append(c["overruns"])
                 print(f"round {r + 1}, telemetry {label}: {round_s:g} s at 200 Hz: overruns {c['overruns']}, "
                       f"skipped ticks {c['skipped']}, loop-thread CPU per tick {c['cpu_ms']:.3f} ms, "
                       f"rate {c['rate_hz']} Hz, mode {c['mode']}, faults {c['faults'] or 'none'}")
         for label, (over, skipped, cpu) in totals.items():
-            print(f"real time, telemetry {label}, {rounds} rounds, {rounds * round_s:g} s in all: overruns {over}, "
-                  f"skipped ticks {skipped}, mean loop-thread CPU per tick {cpu:.3f} ms")
+            print(f"real time, telemetry {label}, {rounds} rounds, {rounds * round_s:g} s in all: overruns {over} "
+                  f"(median {statistics.median(per_round[label]):g} a round), skipped ticks {skipped}, mean loop-thread "
+                  f"CPU per tick {cpu:.3f} ms")
+        # A burst of load from elsewhere lands on one round: the paired differences' median ignores it.
+        diffs = [b - a for a, b in zip(per_round["off"], per_round["on"])]
+        print(f"overruns on minus off, round by round: {diffs}, median {statistics.median(diffs):+g}")
         bot, c, status, trial_id = _walk(hw, tmp, "trial", True, seconds, trial=True)
         try:
             rec = status["recorder"]
