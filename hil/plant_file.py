@@ -235,6 +235,8 @@ def load_plant_file(path: str | Path) -> PlantFile:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise PlantFileError(f"{path}: cannot read the plant file: {exc.strerror or exc}") from None
+    except UnicodeDecodeError:
+        raise PlantFileError(f"{path}: not JSON: not UTF-8 text") from None
     try:
         obj = json_limits.loads(text)
     except ValueError as exc:

@@ -152,6 +152,8 @@ def load_calibration(path: str | Path) -> Calibration:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise CalibrationFileError(f"{path}: cannot read the calibration file: {exc.strerror or exc}") from None
+    except UnicodeDecodeError:
+        raise CalibrationFileError(f"{path}: not a calibration file (not UTF-8 JSON text)") from None
     try:
         from shared import json_limits
 

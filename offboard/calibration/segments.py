@@ -301,6 +301,8 @@ def read_distances(path: str | Path) -> dict[int, float]:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise SegmentError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    except UnicodeDecodeError:
+        raise SegmentError(f"{path}: not a distances file (not UTF-8 JSON text)") from None
     out: dict[int, float] = {}
 
     def put(trial, metres, where: str) -> None:
@@ -319,7 +321,7 @@ def read_distances(path: str | Path) -> dict[int, float]:
     if isinstance(whole, dict) and "trial_id" not in whole:
         for key, value in whole.items():
             put(key, value, f"{path}: {key}")
-        return out
+        return _some(out, path)
     lines = [whole] if isinstance(whole, dict) else [line for line in text.splitlines() if line.strip()]
     for number, line in enumerate(lines, 1):
         try:
@@ -332,4 +334,10 @@ def read_distances(path: str | Path) -> dict[int, float]:
         if inner.get("distance_m") is None:
             continue  # a trial without a measured distance (e.g. a failed one)
         put(inner.get("trial_id"), inner.get("distance_m"), f"{path}:{number}")
-    return out
+    return _some(out, path)
+
+
+def _some(distances: dict[int, float], path: Path) -> dict[int, float]:
+    if not distances:
+        raise SegmentError(f"{path}: no trial with a measured distance_m in it")
+    return distances

@@ -247,9 +247,11 @@ def load(path: str | Path) -> TerrainSpec:
     if p.suffix != SUFFIX:
         raise TerrainError(f"{p}: a terrain file ends in {SUFFIX}")
     try:
-        text = p.read_text()
+        text = p.read_text(encoding="utf-8")
     except OSError as exc:
         raise TerrainError(f"{p}: cannot be read: {exc.strerror or exc}") from None
+    except UnicodeDecodeError:
+        raise TerrainError(f"{p}: not a valid TOML file: not UTF-8 text") from None
     spec = loads(text, str(p), p.stem, str(p.parent.resolve()))
     if spec.kind == "heightmap" and not spec.heightmap_path().is_file():
         raise TerrainError(f"{_where(str(p), 'path')}: no such file {str(spec.heightmap_path())!r}")
