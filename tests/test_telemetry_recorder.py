@@ -403,6 +403,34 @@ def test_a_file_cut_anywhere_reads_up_to_its_last_complete_chunk(rig, tmp_path):
         assert [t.t_s for t in log.ticks] == [t.t_s for t in full.ticks[:len(log.ticks)]]
 
 
+@pytest.mark.parametrize("compression", ["lz4", "zstd", "none"])
+def test_a_file_with_damaged_bytes_is_refused_naming_it_never_a_crash(rig, tmp_path, compression):
+    import random
+
+    from offboard.telemetry.reader import LogReadError
+
+    r = rig(telemetry=replace(TelemetryConfig(), compression=compression))
+    r.rt.loop.setup("walk")
+    r.seconds(1.0)
+    r.recorder.close()
+    [path] = r.files()
+    data = path.read_bytes()
+    rng = random.Random(3)
+    refused = 0
+    for trial in range(60):
+        damaged = bytearray(data)
+        for _ in range(1 + trial % 5):
+            damaged[rng.randrange(8, len(damaged))] = rng.randrange(256)
+        bad = tmp_path / f"damaged-{trial}.mcap"
+        bad.write_bytes(bytes(damaged))
+        try:
+            read_log([bad])
+        except LogReadError as exc:
+            assert str(bad) in str(exc)
+            refused += 1
+    assert refused > 10
+
+
 def _wait_until(predicate, timeout_s: float = 3.0) -> bool:
     end = time.monotonic() + timeout_s
     while time.monotonic() < end:

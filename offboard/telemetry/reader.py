@@ -110,6 +110,8 @@ def iter_file(path: str | Path) -> tuple[FileInfo, Iterator[tuple[str, int, byte
         pass  # the end of the complete records of an unfinished file
     except (McapError, ValueError, struct.error) as exc:
         raise LogReadError(f"{path}: damaged MCAP record: {exc}") from exc
+    except Exception as exc:  # noqa: BLE001 - the chunk decompressors (lz4: RuntimeError, zstd: ZstdError) on damaged bytes
+        raise LogReadError(f"{path}: damaged MCAP chunk: {type(exc).__name__}: {exc}") from exc
     info.messages = len(records)
     return info, iter(records)
 
@@ -126,7 +128,7 @@ def read_log(paths: Iterable[str | Path]) -> TelemetryLog:
                 continue
             try:
                 record = decode(data)
-            except (tf.TelemetryFormatError, struct.error) as exc:
+            except (tf.TelemetryFormatError, struct.error, ValueError) as exc:
                 raise LogReadError(f"{path}: a {topic} record does not decode: {exc}") from exc
             if topic == tf.TICK_TOPIC:
                 out.ticks.append(record)
