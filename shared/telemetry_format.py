@@ -245,8 +245,11 @@ def decode_event(data: bytes) -> dict[str, Any]:
         obj = json.loads(data)
     except (ValueError, UnicodeDecodeError) as exc:
         raise TelemetryFormatError(f"event record is not JSON: {exc}") from exc
-    if not isinstance(obj, dict) or not isinstance(obj.get("kind"), str) or not isinstance(obj.get("t_s"), (int, float)):
-        raise TelemetryFormatError("event record lacks a kind or a t_s")
+    except RecursionError:
+        raise TelemetryFormatError("event record is not JSON: nested too deeply") from None
+    if not isinstance(obj, dict) or not isinstance(obj.get("kind"), str) or not isinstance(obj.get("t_s"), (int, float)) \
+            or isinstance(obj.get("t_s"), bool) or not math.isfinite(obj["t_s"]):
+        raise TelemetryFormatError("event record lacks a kind or a finite t_s")
     return obj
 
 

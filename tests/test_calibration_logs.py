@@ -121,3 +121,28 @@ def test_the_closed_form_power_is_the_twins_and_the_fit_recovers_the_electrical_
     for name in names:
         assert fitted[name] == pytest.approx(TRUTH[name], rel=0.05), name
     assert math.isfinite(solution.cost)
+
+
+def test_a_log_with_a_gait_event_that_is_not_a_gait_is_refused_in_one_line(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    with SimRobot(nominal_design(), log_dir=tmp_path / "logs") as robot:
+        robot.sleep(0.5)
+        robot.client.trial_start()
+        robot.sleep(0.2)
+        # A push during the walk whose gait was tampered with in the file.
+        robot.recorder.event("push", robot.now(), gait={"period_s": "slow", "duty_factor": 2})
+        robot.sleep(3.0)
+        robot.client.trial_stop()
+        robot.sleep(0.3)
+    files = sorted((tmp_path / "logs").glob("*.mcap"))
+    with pytest.raises(SegmentError, match="not a valid gait"):
+        load_segments(files)
+    done = subprocess.run([sys.executable, "-m", "offboard.cli", "calibrate", str(tmp_path / "logs"), "--design",
+                           str(root / "examples" / "nominal.json"), "--out", str(tmp_path / "c.json")],
+                          capture_output=True, text=True, timeout=120, cwd=root)
+    assert done.returncode == 2 and "not a valid gait" in done.stderr
+    assert len(done.stderr.strip().splitlines()) == 1 and not (tmp_path / "c.json").exists()

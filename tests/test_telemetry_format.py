@@ -110,3 +110,15 @@ def test_log_names_carry_sequence_and_trial_and_nothing_else_parses():
                 "x" * 100, "rhex-000001-trial.mcap"):
         with pytest.raises(tf.TelemetryFormatError):
             tf.parse_log_name(bad)
+
+
+@pytest.mark.parametrize("data", [
+    b'{"kind": "mode", "t_s": 1.0, "deep": ' + b"[" * 100000 + b"]" * 100000 + b"}",
+    b'{"kind": "mode", "t_s": NaN}',
+    b'{"kind": "mode", "t_s": Infinity}',
+    b'{"kind": "mode", "t_s": true}',
+    b"\xff\xfe not text",
+])
+def test_an_event_record_that_is_not_a_sound_event_is_refused_by_name(data):
+    with pytest.raises(tf.TelemetryFormatError, match="event record"):
+        tf.decode_event(data)

@@ -505,3 +505,19 @@ def test_the_control_loop_passes_each_sleep_to_whichever_recorder_it_has(rig):
     r.rt.loop.recorder = Listening()
     r.rt.loop.timer.on_sleep(12.5)
     assert heard == [12.5]
+
+
+def test_a_record_that_does_not_encode_is_skipped_alone_and_recording_goes_on(rig):
+    r = rig()
+    r.rt.loop.setup("walk")
+    r.seconds(0.2)
+    rec = r.recorder
+    rec.event("no_such_kind", r.time.now, x=1)
+    rec.health(r.time.now, object())  # not a servo health reading
+    r.seconds(0.2)
+    r.settle()
+    status = rec.status()
+    assert status["state"] == "recording" and status["unencodable_records"] == 2
+    before = len(r.read().ticks)
+    r.seconds(0.2)
+    assert len(r.read().ticks) > before

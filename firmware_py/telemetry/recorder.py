@@ -136,6 +136,7 @@ class Recorder:
         self.records = 0
         self.dropped = 0        # queue full
         self.unrecorded = 0     # while disabled
+        self.unencodable = 0    # records that did not encode, skipped
         self.file: McapLogFile | None = None
         self.file_name: str | None = None
         self.file_bytes = 0
@@ -277,6 +278,7 @@ class Recorder:
                 "file": self.file_name, "file_bytes": self.file_bytes, "total_bytes": self.total_bytes,
                 "max_total_bytes": self.config.max_total_bytes, "records": self.records,
                 "dropped_records": self.dropped, "unrecorded_records": self.unrecorded,
+                "unencodable_records": self.unencodable,
                 "queued": len(self._queue), "trial_id": self.trial_id, "deleted_files": self.deleted_files,
                 "writer_cpu_s": round(self.writer_cpu_s, 3),
                 "compression": self.config.compression}
@@ -356,6 +358,12 @@ class Recorder:
                 self._handle(item)
             except OSError as exc:
                 self._disable(exc, f"write to {self.file_name} failed")
+            except (ValueError, TypeError, OverflowError, AttributeError) as exc:
+                # One record that does not encode (a bug in whoever made it) is lost alone: recording goes on.
+                self.unencodable += 1
+                if self.unencodable == 1 or self.unencodable % 1000 == 0:
+                    log.warning("telemetry: a record could not be encoded and was skipped (%d so far): %s",
+                                self.unencodable, exc)
             n += 1
             if n % BATCH == 0:
                 time.sleep(0)  # hand the GIL over between batches (the link's thread, off the real clock the loop)

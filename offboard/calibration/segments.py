@@ -87,9 +87,14 @@ class LoggedSession:
         text = self.log.files[0].metadata.get("zero_offsets_rad") if self.log.files else None
         if not text:
             return (DEFAULT_ZERO_OFFSET_RAD,) * 6
-        values = tuple(float(v) for v in text.split(","))
-        if len(values) != 6:
-            raise SegmentError(f"{self.paths[0]}: its metadata has {len(values)} zero offsets, not 6")
+        try:
+            values = tuple(float(v) for v in str(text).split(","))
+        except ValueError:
+            raise SegmentError(f"{self.paths[0]}: its metadata's zero_offsets_rad is not six numbers: "
+                               f"{str(text)[:80]!r}") from None
+        if len(values) != 6 or not all(math.isfinite(v) and abs(v) <= 2 * math.pi for v in values):
+            raise SegmentError(f"{self.paths[0]}: its metadata's zero_offsets_rad is not six angles (rad): "
+                               f"{str(text)[:80]!r}")
         return values
 
     @property
@@ -286,8 +291,11 @@ def load_segments(paths: Sequence[str | Path], segment_s: float = DEFAULT_SEGMEN
 
 
 def gait_from_dict(obj: dict) -> Gait:
-    """A logged gait, checked as a design's gait is."""
-    return design_from_dict({"schema": SCHEMA_ID, "gait": obj}).gait
+    """A logged gait, checked as a design's gait is (``SegmentError`` naming what is wrong)."""
+    try:
+        return design_from_dict({"schema": SCHEMA_ID, "gait": obj}).gait
+    except ValueError as exc:
+        raise SegmentError(f"a logged gait event is not a valid gait: {exc}") from None
 
 
 def read_distances(path: str | Path) -> dict[int, float]:
