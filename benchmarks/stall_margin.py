@@ -4,7 +4,11 @@ Part 1 runs the unmodified runtime (its stall check switched off) against the di
 simulated time, for each design and terrain, from rest (stand, then walk through the start-up
 ramp), and records per leg the most motion its commands asked for while its reading did not move
 (``LegStallDetector``'s measure): the threshold must sit above every figure here. Part 2 jams leg
-3 on the simulated bus at 40 moments of the gait cycle and prints how long the check took.
+3 on the simulated bus at 40 moments of the gait cycle and prints how long the check took. Part 3
+walks the unmodified runtime (its stall check on) on twins whose motors are off by 20-40 %
+(``bench_calibration``'s plant files, and the datasheet motor), the nominal and five other designs,
+flat and rough: walk 6 s, stand 2 s, walk 3 s, and counts the runs a stall fault stopped (none
+should: every leg there works).
 
     python benchmarks/stall_margin.py                      # nominal + committed designs, four terrains
     python benchmarks/stall_margin.py --designs examples/optimised_flat.json --terrains flat --seconds 5
@@ -76,12 +80,37 @@ def _jam_reaction(after_s: float) -> tuple[float, float, bool]:
     return after_s, math.inf if latched_ticks is None else latched_ticks * RobotConfig().gains.tick_s, blind
 
 
+def _weak_twin_run(job: tuple[int, int, str]) -> tuple[int, int, str, str]:
+    from bench_calibration import HELD_OUT, plant_doc
+
+    from hil.plant_file import plant_from_dict
+    from hil.sim_robot import SimRobot
+    from shared.controller import Mode
+    from shared.schema import nominal_design
+
+    seed, design_index, terrain = job
+    design = nominal_design() if design_index < 0 else HELD_OUT[design_index]
+    plant = plant_from_dict(plant_doc(seed)) if seed >= 0 else None
+    with SimRobot(design, terrain, plant=plant) as robot:
+        loop = robot.runtime.loop
+        robot.sleep(0.5)
+        fault = "-"
+        for mode, seconds in ((Mode.WALK, 6.0), (Mode.STAND, 2.0), (Mode.WALK, 3.0)):
+            loop.set_mode(robot.clock.now, mode)
+            robot.sleep(seconds)
+            if loop.fault is not None and fault == "-":
+                fault = f"{loop.fault.kind} in {mode}: {loop.fault.detail}"
+    return seed, design_index, terrain, fault
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--designs", nargs="+", default=DEFAULT_DESIGNS)
     ap.add_argument("--terrains", nargs="+", default=["flat", "rough", "stairs", "ramp"])
     ap.add_argument("--seconds", type=float, default=10.0)
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--weak-plants", type=int, nargs="*", default=[-1, 1, 3, 5, 8, 9], metavar="SEED",
+                    help="part 3's plant seeds (-1: the datasheet motor; none: skip part 3)")
     args = ap.parse_args()
     from firmware_py.runtime.safety import LegStallDetector
     from shared.buildability import check_morphology
@@ -112,6 +141,15 @@ def main() -> int:
           f"(median {seen[len(seen) // 2] * 1e3:.0f} ms, {sum(t <= 0.1 for t in seen)} within 100 ms)")
     if blind:
         print(f"  inside the blind arc: {len(blind)} moments, caught in {blind[0] * 1e3:.0f}-{blind[-1] * 1e3:.0f} ms")
+    if args.weak_plants:
+        print("3. walk 6 s, stand 2 s, walk 3 s on twins with motors off by 20-40 % (plant seeds; -1 the datasheet's)")
+        jobs3 = [(s, d, t) for s in args.weak_plants for d in range(-1, 5) for t in ("flat", "rough")]
+        with ProcessPoolExecutor(args.workers) as pool:
+            runs = list(pool.map(_weak_twin_run, jobs3))
+        faulted = [r for r in runs if r[3] != "-"]
+        for seed, d, terrain, fault in faulted:
+            print(f"  plant {seed}, design {'nominal' if d < 0 else d}, {terrain}: {fault}")
+        print(f"  {len(faulted)} of {len(runs)} runs stopped by a fault")
     return 0
 
 
