@@ -248,3 +248,74 @@ def test_the_file_being_written_is_pulled_so_far_then_finished_by_a_later_pull(t
     log = read_log([out / entry["name"]])
     assert log.complete and len([e for e in log.events if e["kind"] == "recorder"]) == 300
     assert os.path.getsize(out / entry["name"]) == entry["bytes"]
+
+
+class Hostile:
+    """A robot whose replies a hostile peer wrote: ``reply(name, offset)`` makes each one."""
+
+    def __init__(self, reply):
+        self.reply = reply
+        self.calls = 0
+
+    def logs_read(self, name, offset):
+        self.calls += 1
+        return self.reply(name, offset)
+
+
+def _chunk(name, offset, raw, size, active=False, compress=False):
+    import base64
+    import zlib as _zlib
+
+    from shared import telemetry_format as tf
+
+    data = _zlib.compress(raw, 9) if compress else raw
+    return {"name": name, "offset": offset, "raw_bytes": len(raw), "size": size, "zlib": compress,
+            "crc32": tf.crc32(raw), "data": base64.b85encode(data).decode(), "active": active}
+
+
+def test_a_zlib_bomb_in_a_reply_is_refused_before_it_is_inflated(tmp_path):
+    name = "rhex-000001.mcap"
+    bomb = b"\0" * (50 * 1024 * 1024)  # 50 MB of zeros: about 50 kB compressed
+    robot = Hostile(lambda n, o: _chunk(n, o, bomb, len(bomb), compress=True))
+    with pytest.raises(PullError, match="failed its check"):
+        pull_file(robot, {"name": name, "bytes": len(bomb)}, tmp_path)
+    assert (tmp_path / f"{name}.part").read_bytes() == b""
+
+
+def test_a_robot_whose_file_never_ends_cannot_fill_the_laptops_disk(tmp_path, monkeypatch):
+    import shutil as _shutil
+    from collections import namedtuple
+
+    from offboard.telemetry import pull as pull_module
+
+    usage = namedtuple("usage", "total used free")
+    name = "rhex-000001.mcap"
+
+    def disk_usage(path):  # 200 kB free beside the reserve, less what the pull has written
+        held = sum(f.stat().st_size for f in tmp_path.iterdir())
+        return usage(10**9, held, pull_module.DISK_RESERVE_BYTES + 200_000 - held)
+
+    monkeypatch.setattr(_shutil, "disk_usage", disk_usage)
+    piece = bytes(range(256)) * 200  # 51200 bytes a reply, the file always growing
+
+    def reply(n, offset):
+        return _chunk(n, offset, piece, offset + 2 * len(piece), active=True)
+
+    with pytest.raises(PullError, match="free"):
+        pull_file(Hostile(reply), {"name": name, "bytes": len(piece), "active": True}, tmp_path)
+    held = (tmp_path / f"{name}.part").stat().st_size
+    assert 0 < held <= 200_000 + len(piece)
+
+
+def test_a_file_larger_than_the_free_disk_is_refused_before_a_byte_is_fetched(tmp_path, monkeypatch):
+    import shutil as _shutil
+    from collections import namedtuple
+
+    from offboard.telemetry import pull as pull_module
+
+    usage = namedtuple("usage", "total used free")
+    monkeypatch.setattr(_shutil, "disk_usage", lambda path: usage(10**9, 0, pull_module.DISK_RESERVE_BYTES + 1000))
+    robot = Hostile(lambda n, o: _chunk(n, o, b"x", 10**6))
+    with pytest.raises(PullError, match="make room"):
+        pull_file(robot, {"name": "rhex-000001.mcap", "bytes": 10**6}, tmp_path)
+    assert robot.calls == 0

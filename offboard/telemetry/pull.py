@@ -17,6 +17,7 @@ import base64
 import binascii
 import logging
 import os
+import shutil
 import time
 import zlib
 from collections.abc import Callable
@@ -31,6 +32,11 @@ log = logging.getLogger(__name__)
 #: A reply that fails its check is asked for again this many times before the pull gives up.
 CHUNK_ATTEMPTS = 3
 FSYNC_EVERY_BYTES = 64 * 1024
+#: A ``logs_read`` reply covers at most this much of the file (the robot's span is 64 kB): more is refused
+#: before it is inflated, so a hostile reply cannot make a zlib bomb of the laptop's memory.
+MAX_CHUNK_RAW_BYTES = 64 * 1024
+#: A pull leaves at least this much of the laptop's disk free.
+DISK_RESERVE_BYTES = 64 * 1024 * 1024
 
 
 class PullError(Exception):
@@ -86,9 +92,15 @@ def decode_chunk(reply: dict[str, Any], name: str, offset: int) -> tuple[bytes, 
         raise ChunkError("the reply was shortened to fit a frame")
     try:
         data = base64.b85decode(reply["data"])
-        raw = zlib.decompress(data) if reply.get("zlib") else data
+        if reply.get("zlib"):
+            inflater = zlib.decompressobj()
+            raw = inflater.decompress(data, MAX_CHUNK_RAW_BYTES + 1)
+        else:
+            raw = data
     except (KeyError, TypeError, ValueError, binascii.Error, zlib.error) as exc:
         raise ChunkError(f"chunk at {offset} does not decode: {exc}") from exc
+    if len(raw) > MAX_CHUNK_RAW_BYTES:
+        raise ChunkError(f"chunk at {offset}: more than {MAX_CHUNK_RAW_BYTES} bytes in one reply")
     if len(raw) != reply.get("raw_bytes"):
         raise ChunkError(f"chunk at {offset}: {len(raw)} bytes, the robot said {reply.get('raw_bytes')}")
     if tf.crc32(raw) != reply.get("crc32"):
@@ -117,10 +129,13 @@ def pull_file(client: Any, entry: dict[str, Any], out_dir: Path,
                         "delete the .part file and pull again")
     fetched = 0
     unsynced = 0
+    checked_until = offset + _room(out_dir, name, size - offset)
     with open(part, "ab") as f:
         try:
             while offset < size or active:
                 raw, size, active = _read_checked(client, name, offset)
+                if size > checked_until:  # the robot's file grew (or says it did) past the disk checked
+                    checked_until = offset + _room(out_dir, name, size - offset)
                 if not raw:
                     break  # the end of what a file still being written has on disk now
                 f.write(raw)
@@ -142,6 +157,17 @@ def pull_file(client: Any, entry: dict[str, Any], out_dir: Path,
         os.replace(part, final)
         path = final
     return PullResult(name, path, offset, fetched, time.monotonic() - started, complete)
+
+
+def _room(out_dir: Path, name: str, wanted: int) -> int:
+    """How many bytes from here on the disk is known to hold (``wanted``, or up to twice as much for
+    a file still growing), when it has ``wanted`` free beside ``DISK_RESERVE_BYTES``; a
+    ``PullError`` saying so otherwise."""
+    free = shutil.disk_usage(out_dir).free - DISK_RESERVE_BYTES
+    if wanted > free:
+        raise PullError(f"{name}: {wanted} more bytes to fetch but {out_dir} has {max(0, free)} free "
+                        f"(beside {DISK_RESERVE_BYTES // 2**20} MiB kept free): make room and pull again")
+    return min(free, max(2 * wanted, wanted + MAX_CHUNK_RAW_BYTES))
 
 
 def _read_checked(client: Any, name: str, offset: int) -> tuple[bytes, int, bool]:
