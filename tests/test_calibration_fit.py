@@ -100,6 +100,7 @@ def test_calibrate_refuses_what_it_cannot_use_in_one_line(tmp_path, logs):
         ((str(tmp_path), "--design", nominal, "--out", str(tmp_path / "c.json")), "no .mcap files"),
         ((str(logs[0]), "--design", nominal, "--out", str(tmp_path / "c.json"), "--fit", "wheel_size"), "cannot fit"),
         ((str(logs[0]), "--design", nominal, "--out", str(tmp_path / "nowhere" / "c.json")), "does not exist"),
+        ((str(logs[0]), "--design", nominal, "--out", str(tmp_path)), "is a folder"),
     ]:
         done = cli("calibrate", *args)
         assert done.returncode == 2, done.stderr

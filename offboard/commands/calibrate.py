@@ -89,6 +89,9 @@ def run(args: argparse.Namespace) -> int:
         raise CliError(f"--plot {plot}: the figure is written as PNG; name a .png file")
     if not out.parent.exists():
         raise CliError(f"--out {out}: the folder {out.parent} does not exist")
+    for flag, path in (("--out", out), ("--plot", plot)):
+        if path.is_dir():
+            raise CliError(f"{flag} {path}: is a folder; name the file to write")
     design = read_design_arg(args.design, require_morphology=True)
     start = calibration_arg(args.start)
     try:
