@@ -8,7 +8,8 @@ Prints:
    recorder's own ``tick`` call timed alone; the writer thread's CPU per second of log; file bytes
    per minute of walking for each chunk compression (none, zstd, lz4) and what zlib leaves of each
    for the link.
-2. the real runtime at 200 Hz as processes against ``rhex-hil bus --pty --realtime`` and the
+2. the loop in real time on the in-process bus, the recorder swapped in and out every 2000 ticks
+   (``2 x --rt-rounds`` windows each way): overruns per window; then the real runtime at 200 Hz as processes against ``rhex-hil bus --pty --realtime`` and the
    simulated power sensor, telemetry off and on in ``--rt-rounds`` (3) alternating rounds of
    ``--round-seconds`` (20) walking, a fresh robot process each: overruns, skipped ticks, the loop
    thread's CPU per tick, the rate reached, per round and summed; then one recorded ``--seconds``
@@ -176,6 +177,48 @@ def sizes(tmp: Path) -> None:
               f"{wire / 1e3:.0f} kB as the link sends it (before base85)")
 
 
+def realtime_in_process(windows: int, window_ticks: int, tmp: Path) -> None:
+    """The runtime's loop in real time (``time.monotonic``, plain sleeps) on the in-process simulated
+    bus, one process, the recorder swapped in and out every ``window_ticks``: the overruns of each
+    window. No pty and no other process, so what differs between the windows is the recorder."""
+    from firmware_py.power.sampler import PowerSampler
+    from firmware_py.telemetry import NullRecorder
+
+    world = default_world(range(1, 7), initial_angles_rad=dict.fromkeys(range(1, 7), math.radians(150.0)))
+    sim = SimulatedBus(world=world, clock=time.monotonic)
+    url = url_for(sim)
+    bus = ServoBus.open(url)
+    config = RobotConfig()
+    recorder = Recorder(TelemetryConfig(rotate_s=3600.0), tmp / "rt-in-process", default_mounts(config.zero_offsets_rad),
+                        rate_hz=config.rate_hz).start()
+    null = NullRecorder()
+    sampler = PowerSampler(NoisySensor(time.monotonic), rate_hz=config.rate_hz, configure=False)
+    loop = Runtime(config, bus, nominal_design(), sampler=sampler, recorder=null).loop
+    per: dict[str, list[int]] = {"off": [], "on": []}
+    try:
+        loop.setup("walk")
+        for _ in range(400):  # past the start-up ramp
+            sampler.sample_once()
+            loop.step(loop.timer.wait())
+        for _ in range(windows):
+            for label, rec in (("off", null), ("on", recorder)):
+                loop.recorder = rec
+                before = loop.timer.overruns
+                for _ in range(window_ticks):
+                    sampler.sample_once()
+                    loop.step(loop.timer.wait())
+                per[label].append(loop.timer.overruns - before)
+    finally:
+        loop.safe_stop()
+        recorder.close()
+        bus.close()
+        unregister_bus(url.split("://", 1)[1])
+    diffs = [b - a for a, b in zip(per["off"], per["on"])]
+    print(f"in-process real time, {windows} windows of {window_ticks} ticks each way: overruns off {per['off']} "
+          f"({sum(per['off'])}), on {per['on']} ({sum(per['on'])}); paired differences median "
+          f"{statistics.median(diffs):+g}; {recorder.status()['records']} records written")
+
+
 def _walk(hw, tmp: Path, name: str, enabled: bool, seconds: float, trial: bool = False):
     """One robot process walking ``seconds`` past its start-up ramp: the loop's counters over that span,
     and (``trial``) the trial id it marked. The robot is left running for the caller to stop."""
@@ -276,6 +319,7 @@ def main() -> int:
         if not args.realtime_only:
             loop_cpu(args.rounds, args.ticks, tmp)
             sizes(tmp)
+            realtime_in_process(args.rt_rounds * 2, 2000, tmp)
         realtime(args.seconds, args.rt_rounds, args.round_seconds, tmp)
     return 0
 
