@@ -466,9 +466,12 @@ def test_a_loop_that_never_sleeps_still_gets_its_records_written(tmp_path, monke
                    poll_s=0.005).start()
     try:
         rec.idle_until(time.monotonic() - 1.0)  # overrunning every tick: no sleep, so no window
-        for k in range(3):
+        started = time.monotonic()
+        for k in range(2000):  # ten seconds of a loop's records
             rec.event("mode", float(k), mode="walk", previous="stand")
-        assert _wait_until(lambda: rec.records == 3)
+        # Written in one go once the writer has waited for a window once, not one wait per record.
+        assert _wait_until(lambda: rec.records == 2000, timeout_s=5.0)
+        assert time.monotonic() - started < 3.0 and rec.status()["dropped_records"] == 0
         assert rec.flush()
     finally:
         rec.close()

@@ -8,8 +8,8 @@ microseconds and never waits for the disk. A writer thread (``telemetry-writer``
 or a power cut loses. In real time the writer works only while the loop sleeps: before each
 sleep the loop tells it the next deadline (``idle_until``), and the writer stops
 ``WINDOW_MARGIN_S`` short of it, so the loop never wakes to find the GIL held by encoding (a
-loop that never sleeps, overrunning every tick, or none at all, gets its records written after
-``WINDOW_WAIT_S`` regardless). Files rotate every ``rotate_s`` seconds of records, at ``rotate_bytes``, and
+loop that never sleeps, overrunning every tick, or none at all, gets what is queued written
+after ``WINDOW_WAIT_S``, all of it at once). Files rotate every ``rotate_s`` seconds of records, at ``rotate_bytes``, and
 at each trial start and stop (a trial's records are in the files named after it), and the folder
 is kept under ``max_total_bytes`` by deleting the oldest.
 
@@ -321,14 +321,15 @@ class Recorder:
             if stopping:
                 return
 
-    def _wait_for_window(self, needed_s: float = WINDOW_MARGIN_S) -> None:
-        """Return while the loop sleeps with ``needed_s`` of its sleep left (at once off the real clock,
-        or when the loop has not slept for ``WINDOW_WAIT_S``)."""
+    def _wait_for_window(self, needed_s: float = WINDOW_MARGIN_S) -> bool:
+        """Return while the loop sleeps with ``needed_s`` of its sleep left (at once off the real clock).
+        False when the loop has not slept for ``WINDOW_WAIT_S`` (it overruns every tick, or is not
+        running): the caller then writes what is queued without waiting again."""
         if not self._real_time or self._idle_until is None:
-            return
+            return True
         deadline = self._idle_until
         if self.clock() < deadline - needed_s:
-            return
+            return True
         self._window.clear()
         self._writer_waiting = True
         try:
@@ -336,9 +337,11 @@ class Recorder:
                 if self._idle_until != deadline:  # the loop went to sleep again since we looked
                     deadline = self._idle_until
                     if self.clock() < deadline - needed_s:
-                        return
-                if not self._window.wait(WINDOW_WAIT_S) or self._stop.is_set():
-                    return
+                        return True
+                if not self._window.wait(WINDOW_WAIT_S):
+                    return False
+                if self._stop.is_set():
+                    return True
                 self._window.clear()
         finally:
             self._writer_waiting = False
@@ -348,8 +351,8 @@ class Recorder:
         n = 0
         urgent = self._sync_wanted.is_set() or self._stop.is_set()
         while queue:
-            if not urgent:
-                self._wait_for_window()
+            if not urgent and not self._wait_for_window():
+                urgent = True  # no sleep to wait for: this drain writes the rest as it is
             item = queue.popleft()
             if self.file is None:
                 self.unrecorded += 1
