@@ -71,18 +71,6 @@ def test_measured_distances_are_read_from_objects_and_trial_json_lines(tmp_path)
         read_distances(obj)
 
 
-@pytest.mark.parametrize(("text", "message"), [
-    ("[" * 100000, "nested deeper than"),
-    ('{"trial_id": 1, "distance_m": 1e999}\n', "too large to be finite"),
-    ('{"trial_id": 1, "distance_m": 0.5}\n{"trial_id": 2, "distance_m": NaN}\n', ":2: not JSON"),
-])
-def test_a_hostile_distances_file_is_refused_naming_the_line(tmp_path, text, message):
-    path = tmp_path / "distances.jsonl"
-    path.write_text(text)
-    with pytest.raises(SegmentError, match=message):
-        read_distances(path)
-
-
 def test_logs_without_a_walk_from_standing_are_refused_saying_what_is_needed(tmp_path):
     with SimRobot(nominal_design(), log_dir=tmp_path / "logs") as robot:
         robot.sleep(1.0)

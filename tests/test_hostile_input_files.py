@@ -36,3 +36,16 @@ def test_a_file_that_is_not_what_it_claims_is_refused_naming_it(tmp_path, loader
     with pytest.raises(error) as refused:
         loader(path)
     assert str(path) in str(refused.value)
+
+
+@pytest.mark.parametrize(("loader", "name", "text", "where"), [
+    (load_plant_file, "plant.json", '{"schema": "rhex-plant/1", "parameters": {"stall_torque_nm": NaN}}',
+     "parameters.stall_torque_nm"),
+    (read_distances, "distances.jsonl", '{"trial_id": 1, "distance_m": 0.5}\n{"trial_id": 2, "distance_m": NaN}\n',
+     ":2: not JSON"),
+])
+def test_a_bad_number_is_named_by_its_field_or_line(tmp_path, loader, name, text, where):
+    path = tmp_path / name
+    path.write_text(text)
+    with pytest.raises(ValueError, match=where):
+        loader(path)

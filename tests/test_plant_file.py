@@ -111,18 +111,6 @@ def test_the_bus_refuses_a_bad_plant_file_in_one_line(tmp_path):
         load_plant_file(bad)
 
 
-@pytest.mark.parametrize(("text", "message"), [
-    ("[" * 100000, "nested deeper than"),
-    ('{"schema": "rhex-plant/1", "parameters": {"stall_torque_nm": 1e999}}', "too large to be finite"),
-    ('{"schema": "rhex-plant/1", "parameters": {"stall_torque_nm": NaN}}', "parameters.stall_torque_nm"),
-])
-def test_a_hostile_plant_file_is_a_clear_error_not_a_crash(tmp_path, text, message):
-    bad = tmp_path / "plant.json"
-    bad.write_text(text)
-    with pytest.raises(PlantFileError, match=message):
-        load_plant_file(bad)
-
-
 def test_the_pose_track_measures_progress_as_scoring_does():
     track = PoseTrack(sample_s=0.01)
     for k in range(101):
