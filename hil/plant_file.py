@@ -232,13 +232,11 @@ def plant_from_dict(obj: Any, source: str = "<plant>") -> PlantFile:
 def load_plant_file(path: str | Path) -> PlantFile:
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        data = path.read_bytes()
     except OSError as exc:
         raise PlantFileError(f"{path}: cannot read the plant file: {exc.strerror or exc}") from None
-    except UnicodeDecodeError:
-        raise PlantFileError(f"{path}: not JSON: not UTF-8 text") from None
     try:
-        obj = json_limits.loads(text)
+        obj = json_limits.loads(data)  # not UTF-8, too deep, a number past a float: all ValueError
     except ValueError as exc:
         raise PlantFileError(f"{path}: not JSON: {exc}") from None
     return plant_from_dict(obj, str(path))

@@ -149,15 +149,13 @@ def calibration_from_dict(obj: Any, source: str = "<calibration>") -> Calibratio
 def load_calibration(path: str | Path) -> Calibration:
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        data = path.read_bytes()
     except OSError as exc:
         raise CalibrationFileError(f"{path}: cannot read the calibration file: {exc.strerror or exc}") from None
-    except UnicodeDecodeError:
-        raise CalibrationFileError(f"{path}: not a calibration file (not UTF-8 JSON text)") from None
     try:
         from shared import json_limits
 
-        obj = json_limits.loads(text)
+        obj = json_limits.loads(data)  # not UTF-8, too deep, a number past a float: all ValueError
     except ValueError as exc:
         raise CalibrationFileError(f"{path}: {exc}") from None
     return calibration_from_dict(obj, str(path))

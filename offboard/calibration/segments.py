@@ -306,11 +306,9 @@ def read_distances(path: str | Path) -> dict[int, float]:
 
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        data = path.read_bytes()
     except OSError as exc:
         raise SegmentError(f"{path}: cannot read: {exc.strerror or exc}") from None
-    except UnicodeDecodeError:
-        raise SegmentError(f"{path}: not a distances file (not UTF-8 JSON text)") from None
     out: dict[int, float] = {}
 
     def put(trial, metres, where: str) -> None:
@@ -323,17 +321,17 @@ def read_distances(path: str | Path) -> dict[int, float]:
         out[trial] = float(metres)
 
     try:
-        whole = json_limits.loads(text)
+        whole = json_limits.loads(data)
     except ValueError:
         whole = None
     if isinstance(whole, dict) and "trial_id" not in whole:
         for key, value in whole.items():
             put(key, value, f"{path}: {key}")
         return _some(out, path)
-    lines = [whole] if isinstance(whole, dict) else [line for line in text.splitlines() if line.strip()]
+    lines = [whole] if isinstance(whole, dict) else [line for line in data.splitlines() if line.strip()]
     for number, line in enumerate(lines, 1):
         try:
-            obj = json_limits.loads(line) if isinstance(line, str) else line
+            obj = json_limits.loads(line) if isinstance(line, bytes) else line
         except ValueError as exc:
             raise SegmentError(f"{path}:{number}: not JSON: {exc}") from None
         if not isinstance(obj, dict):
